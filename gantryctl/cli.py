@@ -1,0 +1,64 @@
+"""Command-line interface: ``gantryctl modal | simulate | linearize | demo ...``.
+
+Each subcommand lives in ``gantryctl/commands/<name>.py`` and exposes
+``add_arguments(parser)`` and ``run(args) -> int``. Errors the user can fix
+(:class:`~gantryctl.errors.GantryError`) print one line on stderr and exit with 2,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from .errors import GantryError
+
+#: subcommand -> one-line help; modules are imported only when used
+COMMANDS = {
+    "modal": "natural frequencies and mode types of a frame model",
+    "simulate": "run a load-case scenario (moving force / moving mass / crane)",
+    "demo": "the main job on the shipped default model",
+}
+
+
+def _available():
+    out = {}
+    for name, help_ in COMMANDS.items():
+        try:
+            out[name] = (importlib.import_module(f"gantryctl.commands.{name}"), help_)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"gantryctl.commands.{name}":
+                raise
+    return out
+
+
+def build_parser():
+    """The argparse parser with all available subcommands."""
+    p = argparse.ArgumentParser(prog="gantryctl", description="Flexible gantry crane modelling and control.")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, (mod, help_) in _available().items():
+        sp = sub.add_parser(name, help=help_, description=(mod.__doc__ or help_).strip().splitlines()[0])
+        mod.add_arguments(sp)
+        sp.set_defaults(_run=mod.run)
+    return p
+
+
+def main(argv=None):
+    """Entry point of the ``gantryctl`` console script."""
+    # small dense factorizations are far slower with several BLAS threads on 2 cores
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except GantryError as exc:
+        print(f"gantryctl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

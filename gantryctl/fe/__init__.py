@@ -1,0 +1,1 @@
+"""Finite elements of the crane framework: the beam element, assembly and analyses, builders."""

@@ -1,0 +1,373 @@
+"""Reading model files (TOML). The only module that touches the file system for input.
+
+A model file has ``[model]``, ``[materials.NAME]``, ``[sections.NAME]`` and ``[frame]``.
+The frame is either built by a parametric builder (``builder = "beam" | "portal" |
+"gantry"``) or given explicitly (``builder = "explicit"`` with ``[frame.nodes]``,
+``[[frame.elements]]``, ``[frame.supports]`` and ``[frame.top_beam]``). Every key is
+checked: unknown keys are errors (a typo must not silently fall back to a default).
+See ``docs/model_files.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GantryError
+from .fe import builders
+from .params import Frame, Material, Section
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Model", "load_model", "parse_model", "models_dir", "shipped_models"]
+
+
+def models_dir():
+    """The ``models/`` folder shipped with gantryctl (repository checkout)."""
+    return Path(__file__).resolve().parent.parent / "models"
+
+
+def shipped_models():
+    """Paths of all shipped model files."""
+    return sorted(models_dir().glob("*.toml"))
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A loaded model file.
+
+    Attributes
+    ----------
+    name : str
+        Model name.
+    frame : Frame
+        The frame, validated.
+    source : str
+        File it came from.
+    description : str
+        Free text from ``[model]``.
+    extra : dict
+        Sections of the file other than model/materials/sections/frame (crane,
+        scenario, ...), left for the modules that own them.
+    """
+
+    name: str
+    frame: Frame
+    source: str
+    description: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+class _Table:
+    """Dict wrapper that tracks which keys were used, for unknown-key errors."""
+
+    def __init__(self, data, path):
+        if not isinstance(data, dict):
+            raise GantryError("must be a table", field=path, value=type(data).__name__, expected="a TOML table")
+        self.data, self.path, self.used = data, path, set()
+
+    def req(self, key, kind=None):
+        if key not in self.data:
+            raise GantryError("missing required key", field=f"{self.path}.{key}", expected=kind or "a value")
+        return self.get(key, kind=kind)
+
+    def get(self, key, default=None, kind=None):
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if kind == "number" and v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise GantryError("must be a number", field=f"{self.path}.{key}", value=v, expected="a number")
+        if kind == "int" and v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+            raise GantryError("must be an integer", field=f"{self.path}.{key}", value=v, expected="an integer")
+        if kind == "str" and v is not None and not isinstance(v, str):
+            raise GantryError("must be a string", field=f"{self.path}.{key}", value=v, expected="a string")
+        return v
+
+    def sub(self, key, required=True):
+        if key not in self.data:
+            if required:
+                raise GantryError("missing required table", field=f"{self.path}.{key}", expected="a TOML table")
+            return None
+        self.used.add(key)
+        return _Table(self.data[key], f"{self.path}.{key}")
+
+    def done(self):
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise GantryError("unknown key(s): " + ", ".join(unknown), field=f"{self.path}.{unknown[0]}",
+                              value=unknown[0], expected="one of " + ", ".join(sorted(self.used)))
+
+
+def load_model(path) -> Model:
+    """Load and validate a model file.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML file; a bare name like ``"thesis_frame"`` is looked up in ``models/``.
+
+    Returns
+    -------
+    Model
+
+    Raises
+    ------
+    GantryError
+        Naming the file, the field, the value and the expected range.
+    """
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        cand = models_dir() / f"{p.name}.toml"
+        if cand.exists():
+            p = cand
+    if not p.exists():
+        raise GantryError("model file not found", field="path", value=str(path),
+                          expected="an existing .toml file or a shipped model name: "
+                          + ", ".join(m.stem for m in shipped_models()))
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    try:
+        return parse_model(data, source=str(p))
+    except GantryError as exc:
+        raise exc.with_source(str(p)) from None
+
+
+_FRAME_SECTIONS = ("model", "materials", "sections", "frame")
+
+
+def parse_model(data: dict, source="<dict>") -> Model:
+    """Build a :class:`Model` from already-parsed TOML data (see :func:`load_model`)."""
+    root = _Table(data, "")
+    root.path = ""
+    meta = _Table(data.get("model", {}), "model")
+    root.used.add("model")
+    name = meta.req("name", "str")
+    desc = meta.get("description", "", kind="str")
+    meta.get("notes")
+    meta.done()
+    mats = {}
+    mt = root.sub("materials")
+    for mname in mt.data:
+        t = mt.sub(mname)
+        E = t.req("E", "number")
+        rho = t.req("rho", "number")
+        if "G" in t.data and "nu" in t.data:
+            raise GantryError("give either G or nu, not both", field=f"materials.{mname}")
+        if "G" in t.data:
+            mats[mname] = Material(mname, E, t.get("G", kind="number"), rho)
+        else:
+            mats[mname] = Material.from_poisson(mname, E, t.req("nu", "number"), rho)
+        t.done()
+    secs = {}
+    st = root.sub("sections")
+    for sname in st.data:
+        t = st.sub(sname)
+        secs[sname] = Section(sname, t.req("A", "number"), t.req("Iy", "number"), t.req("Iz", "number"),
+                              t.req("J", "number"), t.get("Ip", kind="number"))
+        t.done()
+    ft = root.sub("frame")
+    frame = _build_frame(ft, name, mats, secs)
+    ft.done()
+    extra = {k: v for k, v in data.items() if k not in _FRAME_SECTIONS}
+    root.used.update(extra)
+    return Model(name=name, frame=frame, source=source, description=desc, extra=extra)
+
+
+def _pick(table, key, pool, what):
+    v = table.req(key, "str")
+    if v not in pool:
+        raise GantryError(f"unknown {what}", field=f"{table.path}.{key}", value=v,
+                          expected="one of " + ", ".join(sorted(pool)) if pool else f"a defined {what}")
+    return pool[v]
+
+
+def _build_frame(ft, name, mats, secs):
+    kind = ft.req("builder", "str")
+    if kind == "beam":
+        mat, sec = _pick(ft, "material", mats, "material"), _pick(ft, "section", secs, "section")
+        sup = ft.get("supports", ["pinned_torsion", "roller_x"])
+        frame = builders.beam(name, _pos(ft, "length"), _int(ft, "n_elements"), mat, sec, supports=tuple(sup))
+    elif kind == "portal":
+        frame = builders.portal(name, _pos(ft, "span"), _pos(ft, "height"), _int(ft, "n_top"), _int(ft, "n_leg"),
+                                _pick(ft, "material", mats, "material"), _pick(ft, "leg_section", secs, "section"),
+                                _pick(ft, "top_section", secs, "section"), supports=ft.get("supports", "fixed"))
+    elif kind == "gantry":
+        kw = {}
+        for key in ("leg_base_z", "leg_top_z", "leg_base_x", "top_mass_per_length"):
+            if key in ft.data:
+                kw[key] = ft.get(key, kind="number")
+        for key in ("n_top", "n_leg", "n_end", "n_brace"):
+            if key in ft.data:
+                kw[key] = _int(ft, key)
+        if "brace_heights" in ft.data:
+            kw["brace_heights"] = tuple(float(h) for h in ft.get("brace_heights"))
+        if "leg_vecxz" in ft.data:
+            kw["leg_vecxz"] = _vec3(ft, "leg_vecxz")
+        for key in ("end_beam_section", "brace_section"):
+            if key in ft.data:
+                kw[key.replace("_section", "")] = _pick(ft, key, secs, "section")
+        frame = builders.gantry(name, span=_pos(ft, "span"), height=_pos(ft, "height"),
+                                material=_pick(ft, "material", mats, "material"),
+                                leg=_pick(ft, "leg_section", secs, "section"),
+                                top=_pick(ft, "top_section", secs, "section"),
+                                supports=ft.get("supports", "fixed"), **kw)
+    elif kind == "explicit":
+        frame = _explicit(ft, name, mats, secs)
+    else:
+        raise GantryError("unknown frame builder", field="frame.builder", value=kind,
+                          expected="beam, portal, gantry or explicit")
+    # point masses and loads by node label, for any builder
+    pm = ft.sub("point_masses", required=False)
+    ld = ft.sub("loads", required=False)
+    if pm is not None or ld is not None:
+        masses = frame.point_masses.copy()
+        loads = frame.nodal_loads.copy()
+        if pm is not None:
+            for lab in pm.data:
+                m = pm.get(lab, kind="number")
+                if m < 0:
+                    raise GantryError("point mass must be >= 0", field=f"frame.point_masses.{lab}", value=m,
+                                      expected=">= 0 kg")
+                masses[_node(frame, lab, "frame.point_masses")] += m
+            pm.done()
+        if ld is not None:
+            for lab in ld.data:
+                v = ld.get(lab)
+                if not isinstance(v, list) or len(v) != 6:
+                    raise GantryError("a nodal load lists 6 components", field=f"frame.loads.{lab}", value=v,
+                                      expected="[Fx, Fy, Fz, Mx, My, Mz] in N and N m")
+                loads[_node(frame, lab, "frame.loads")] += np.asarray(v, float)
+            ld.done()
+        frame = frame.replace(point_masses=masses, nodal_loads=loads)
+    return frame
+
+
+def _node(frame, lab, path):
+    if str(lab) not in frame.node_labels:
+        raise GantryError("unknown node", field=f"{path}.{lab}", value=lab,
+                          expected="a node label of the frame, e.g. " + ", ".join(frame.node_labels[:5]))
+    return frame.node_labels.index(str(lab))
+
+
+def _pos(t, key):
+    v = t.req(key, "number")
+    if not v > 0:
+        raise GantryError("must be > 0", field=f"{t.path}.{key}", value=v, expected="> 0 m")
+    return float(v)
+
+
+def _int(t, key):
+    v = t.req(key, "int")
+    if v < 1:
+        raise GantryError("must be >= 1", field=f"{t.path}.{key}", value=v, expected="an integer >= 1")
+    return v
+
+
+def _vec3(t, key):
+    v = t.get(key)
+    if not isinstance(v, list) or len(v) != 3 or not all(isinstance(c, (int, float)) for c in v):
+        raise GantryError("must be a list of 3 numbers", field=f"{t.path}.{key}", value=v, expected="[x, y, z]")
+    return tuple(float(c) for c in v)
+
+
+def _explicit(ft, name, mats, secs):
+    nt = ft.sub("nodes")
+    labels, xyz = [], []
+    for lab in nt.data:
+        labels.append(str(lab))
+        xyz.append(_vec3(nt, lab))
+    nt.done()
+    P = np.array(xyz)
+    scale = max(float(np.ptp(P, axis=0).max()), 1e-300)
+    for i in range(len(P)):
+        dist = np.linalg.norm(P[i + 1:] - P[i], axis=1)
+        if dist.size and dist.min() <= 1e-9 * scale:
+            j = i + 1 + int(np.argmin(dist))
+            raise GantryError(f"nodes {labels[i]} and {labels[j]} coincide", field=f"frame.nodes.{labels[j]}",
+                              value=list(xyz[j]), expected="distinct node positions")
+    index = {lab: i for i, lab in enumerate(labels)}
+    ft.used.add("elements")
+    raw = ft.data.get("elements")
+    if not isinstance(raw, list) or not raw:
+        raise GantryError("missing or empty element list", field="frame.elements",
+                          expected="[[frame.elements]] tables with nodes, material, section, vecxz")
+    fb = builders.FrameBuilder()
+    for lab, p in zip(labels, xyz):
+        fb.node(p, label=lab)
+    member_elems = []
+    for k, e in enumerate(raw):
+        et = _Table(e, f"frame.elements[{k}]")
+        ends = et.req("nodes")
+        if not isinstance(ends, list) or len(ends) != 2:
+            raise GantryError("an element joins two nodes", field=f"{et.path}.nodes", value=ends,
+                              expected='["a", "b"]')
+        for lab in ends:
+            if str(lab) not in index:
+                raise GantryError("element references an unknown node", field=f"{et.path}.nodes", value=lab,
+                                  expected="one of " + ", ".join(labels[:10]))
+        n = et.get("n_elements", 1, kind="int")
+        ids = fb.member(xyz[index[str(ends[0])]], xyz[index[str(ends[1])]], n,
+                        _pick(et, "material", mats, "material"), _pick(et, "section", secs, "section"),
+                        _vec3(et, "vecxz") if "vecxz" in et.data else _req_vec(et), et.get("group", f"member{k}"))
+        member_elems.append(ids)
+        et.done()
+    sup = ft.sub("supports")
+    supports = {}
+    for lab in sup.data:
+        if str(lab) not in index:
+            raise GantryError("support on an unknown node", field=f"frame.supports.{lab}", value=lab,
+                              expected="a node label")
+        supports[fb.node(xyz[index[str(lab)]])] = builders.support_mask(sup.get(lab), f"frame.supports.{lab}")
+    sup.done()
+    tbt = ft.sub("top_beam")
+    a, b = str(tbt.req("from", "str")), str(tbt.req("to", "str"))
+    for lab in (a, b):
+        if lab not in index:
+            raise GantryError("unknown node", field="frame.top_beam", value=lab, expected="a node label")
+    ia, ib = fb.node(xyz[index[a]]), fb.node(xyz[index[b]])
+    top = _path(fb, ia, ib)
+    cp_lab = tbt.get("cp", kind="str")
+    tbt.done()
+    if cp_lab is not None:
+        if cp_lab not in index:
+            raise GantryError("unknown node", field="frame.top_beam.cp", value=cp_lab, expected="a node label")
+        cp = fb.node(xyz[index[cp_lab]])
+    else:
+        cp = builders._centre_node(fb, top, float(np.linalg.norm(np.subtract(xyz[index[b]], xyz[index[a]]))))
+    return fb.build(name, supports, top, cp)
+
+
+def _req_vec(et):
+    raise GantryError("every element needs an orientation vector", field=f"{et.path}.vecxz",
+                      expected="[x, y, z] in the element's local x-z plane")
+
+
+def _path(fb, ia, ib):
+    """Elements on the straight line from node ia to node ib, in order."""
+    pa, pb = fb.xyz[ia], fb.xyz[ib]
+    d = pb - pa
+    L = np.linalg.norm(d)
+    u = d / L
+    chain, cur = [], ia
+    while cur != ib:
+        nxt = None
+        for e, (i, j) in enumerate(fb.el):
+            if i == cur:
+                q = fb.xyz[j]
+                if np.linalg.norm(np.cross(q - pa, u)) < 1e-9 * L and (q - pa) @ u > (fb.xyz[cur] - pa) @ u:
+                    nxt = (e, j)
+                    break
+        if nxt is None:
+            raise GantryError("no chain of elements (i -> j, along the line) joins the top-beam ends",
+                              field="frame.top_beam", value=[fb.labels[ia], fb.labels[ib]],
+                              expected="elements from 'from' to 'to' with nodes ordered i -> j")
+        chain.append(nxt[0])
+        cur = nxt[1]
+    return chain

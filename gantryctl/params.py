@@ -1,0 +1,339 @@
+"""Frozen parameter dataclasses, validated on construction.
+
+No physical value is defaulted silently: every number a model needs comes from a
+model file or the caller. Each check raises :class:`~gantryctl.errors.GantryError`
+naming the field, the value and the expected range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import numpy as np
+
+from .errors import GantryError, check_nonnegative, check_positive
+
+__all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS"]
+
+#: Node DOF names in their order.
+DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+
+#: Named support conditions as restraint masks over (ux, uy, uz, rx, ry, rz).
+SUPPORT_KINDS = {
+    "fixed": (True, True, True, True, True, True),
+    "pinned": (True, True, True, False, False, False),
+    # pinned but torsion held: the 3D "simply supported" end of a beam model
+    "pinned_torsion": (True, True, True, True, False, False),
+    "roller_x": (False, True, True, True, False, False),  # free to slide along x
+    "free": (False, False, False, False, False, False),
+}
+
+# Steel-like structural E lies in 1e9..1e12 N/m^2; E in GPa or N/mm^2 lands far below.
+_E_RANGE = (1.0e8, 1.0e13)
+
+
+@dataclass(frozen=True)
+class Material:
+    """Isotropic linear-elastic material.
+
+    Parameters
+    ----------
+    name : str
+        Label used in model files.
+    E : float
+        Young's modulus [N/m^2].
+    G : float
+        Shear modulus [N/m^2].
+    rho : float
+        Density [kg/m^3].
+    """
+
+    name: str
+    E: float
+    G: float
+    rho: float
+
+    def __post_init__(self):
+        f = f"materials.{self.name}"
+        E = check_positive(f"{f}.E", self.E, unit="N/m^2")
+        if E < _E_RANGE[0]:
+            hint = ""
+            if 50.0 <= E <= 1000.0:
+                hint = " (this looks like GPa: multiply by 1e9)"
+            elif 1.0e4 <= E <= 1.0e6:
+                hint = " (this looks like N/mm^2 = MPa: multiply by 1e6)"
+            raise GantryError(
+                "Young's modulus is far too small for SI units" + hint,
+                field=f"{f}.E", value=E, expected=f"{_E_RANGE[0]:g}..{_E_RANGE[1]:g} N/m^2",
+            )
+        if E > _E_RANGE[1]:
+            raise GantryError("Young's modulus is implausibly large", field=f"{f}.E", value=E,
+                              expected=f"{_E_RANGE[0]:g}..{_E_RANGE[1]:g} N/m^2")
+        G = check_positive(f"{f}.G", self.G, unit="N/m^2")
+        if not (E / 3.0 - 1e-9 * E <= G <= E / 2.0 + 1e-9 * E):
+            raise GantryError("shear modulus inconsistent with E (Poisson ratio outside 0..0.5)",
+                              field=f"{f}.G", value=G, expected=f"{E / 3:g}..{E / 2:g} N/m^2")
+        rho = check_positive(f"{f}.rho", self.rho, unit="kg/m^3")
+        if rho > 1.0e5:
+            raise GantryError("density is implausibly large (units?)", field=f"{f}.rho", value=rho,
+                              expected="< 1e5 kg/m^3 (steel is 7850)")
+        object.__setattr__(self, "E", E)
+        object.__setattr__(self, "G", G)
+        object.__setattr__(self, "rho", rho)
+
+    @classmethod
+    def from_poisson(cls, name, E, nu, rho):
+        """Build from Young's modulus [N/m^2], Poisson's ratio [-] and density [kg/m^3]."""
+        nu = float(nu)
+        if not (0.0 <= nu < 0.5):
+            raise GantryError("Poisson's ratio out of range", field=f"materials.{name}.nu", value=nu,
+                              expected="0 <= nu < 0.5")
+        E = check_positive(f"materials.{name}.E", E, unit="N/m^2")
+        return cls(name, E, E / (2.0 * (1.0 + nu)), rho)
+
+
+@dataclass(frozen=True)
+class Section:
+    """Prismatic cross-section.
+
+    Parameters
+    ----------
+    name : str
+        Label used in model files.
+    A : float
+        Area [m^2].
+    Iy, Iz : float
+        Second moments of area about the local y and z axes [m^4]. With the local
+        y axis vertical (the usual orientation of a horizontal beam), ``Iz`` resists
+        vertical bending and ``Iy`` lateral bending.
+    J : float
+        Saint-Venant torsion constant [m^4].
+    Ip : float, optional
+        Polar moment of area for the torsional inertia [m^4]; ``Iy + Iz`` if omitted.
+    """
+
+    name: str
+    A: float
+    Iy: float
+    Iz: float
+    J: float
+    Ip: float | None = None
+
+    def __post_init__(self):
+        f = f"sections.{self.name}"
+        for attr, unit in (("A", "m^2"), ("Iy", "m^4"), ("Iz", "m^4"), ("J", "m^4")):
+            object.__setattr__(self, attr, check_positive(f"{f}.{attr}", getattr(self, attr), unit=unit))
+        if self.A > 10.0:
+            raise GantryError("area is implausibly large (units?)", field=f"{f}.A", value=self.A,
+                              expected="< 10 m^2")
+        ip = self.Iy + self.Iz if self.Ip is None else check_nonnegative(f"{f}.Ip", self.Ip, unit="m^4")
+        object.__setattr__(self, "Ip", ip)
+
+    def scaled(self, factor):
+        """The same shape with every dimension scaled by ``factor`` (A ~ s^2, I ~ s^4)."""
+        s = check_positive("section scale", factor)
+        return Section(self.name, self.A * s**2, self.Iy * s**4, self.Iz * s**4, self.J * s**4, self.Ip * s**4)
+
+
+def _ro(a, dtype=float):
+    arr = np.array(a, dtype=dtype, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A 3D space frame of 12-DOF beam elements with its top beam identified.
+
+    Parameters
+    ----------
+    name : str
+        Model name.
+    nodes : array_like, shape (nn, 3)
+        Node coordinates [m] (x along the top beam, y up, z lateral).
+    node_labels : tuple of str
+        The node names used in the model file (for messages and output).
+    elements : array_like of int, shape (ne, 2)
+        Node indices (into ``nodes``) of each element, i then j.
+    materials, sections : tuple
+        Per-element :class:`Material` and :class:`Section`.
+    vecxz : array_like, shape (ne, 3)
+        Per-element orientation vector in the local x-z plane.
+    restraints : array_like of bool, shape (nn, 6)
+        True where a DOF is held (ux, uy, uz, rx, ry, rz).
+    point_masses : array_like, shape (nn,)
+        Lumped translational mass at each node [kg].
+    nodal_loads : array_like, shape (nn, 6)
+        Static nodal loads [N, N m].
+    top_beam : array_like of int
+        Elements of the top beam in order of increasing x; the trolley travels on them.
+    cp_node : int
+        Index of the measurement node c_p at the top-beam centre.
+    element_groups : tuple of str
+        Member name of each element (for reports).
+    """
+
+    name: str
+    nodes: np.ndarray
+    node_labels: tuple
+    elements: np.ndarray
+    materials: tuple
+    sections: tuple
+    vecxz: np.ndarray
+    restraints: np.ndarray
+    point_masses: np.ndarray
+    nodal_loads: np.ndarray
+    top_beam: np.ndarray
+    cp_node: int
+    element_groups: tuple = field(default=())
+
+    def __post_init__(self):
+        nodes = _ro(self.nodes)
+        if nodes.ndim != 2 or nodes.shape[1] != 3 or nodes.shape[0] < 2:
+            raise GantryError("nodes must be an (n, 3) array with n >= 2", field="nodes",
+                              value=nodes.shape, expected="(n, 3)")
+        if not np.all(np.isfinite(nodes)):
+            raise GantryError("node coordinates must be finite", field="nodes", value="non-finite")
+        nn = nodes.shape[0]
+        labels = tuple(str(x) for x in (self.node_labels or range(nn)))
+        if len(labels) != nn:
+            raise GantryError("one label per node", field="node_labels", value=len(labels), expected=str(nn))
+        el = _ro(self.elements, dtype=int)
+        if el.ndim != 2 or el.shape[1] != 2 or el.shape[0] < 1:
+            raise GantryError("elements must be an (m, 2) array of node indices", field="elements",
+                              value=el.shape, expected="(m, 2), m >= 1")
+        ne = el.shape[0]
+        if el.min() < 0 or el.max() >= nn:
+            bad = int(np.argwhere((el < 0) | (el >= nn))[0, 0])
+            raise GantryError("element references an unknown node", field=f"elements[{bad}]",
+                              value=el[bad].tolist(), expected=f"node indices 0..{nn - 1}")
+        # coincident nodes (within 1e-9 of the model size)
+        scale = max(float(np.ptp(nodes, axis=0).max()), 1e-300)
+        order = np.lexsort(nodes.T[::-1])
+        srt = nodes[order]
+        gap = np.linalg.norm(np.diff(srt, axis=0), axis=1)
+        if np.any(gap <= 1e-9 * scale):
+            k = int(np.argmax(gap <= 1e-9 * scale))
+            a, b = labels[order[k]], labels[order[k + 1]]
+            raise GantryError(f"nodes {a} and {b} coincide", field=f"nodes.{b}",
+                              value=srt[k + 1].tolist(), expected="distinct node positions")
+        lengths = np.linalg.norm(nodes[el[:, 1]] - nodes[el[:, 0]], axis=1)
+        if np.any(lengths <= 1e-9 * scale):
+            k = int(np.argmin(lengths))
+            raise GantryError("element has zero length", field=f"elements[{k}]",
+                              value=float(lengths[k]), expected="> 0 m")
+        if len(self.materials) != ne or len(self.sections) != ne:
+            raise GantryError("one material and one section per element", field="elements",
+                              value=(len(self.materials), len(self.sections)), expected=str(ne))
+        vz = _ro(self.vecxz)
+        if vz.shape != (ne, 3):
+            raise GantryError("one orientation vector per element", field="vecxz", value=vz.shape,
+                              expected=f"({ne}, 3)")
+        ex = (nodes[el[:, 1]] - nodes[el[:, 0]]) / lengths[:, None]
+        cr = np.linalg.norm(np.cross(vz, ex), axis=1)
+        nv = np.linalg.norm(vz, axis=1)
+        if np.any(cr <= 1e-8 * np.maximum(nv, 1e-300)):
+            k = int(np.argmax(cr <= 1e-8 * np.maximum(nv, 1e-300)))
+            raise GantryError("orientation vector is parallel to the element axis (or zero)",
+                              field=f"elements[{k}].vecxz", value=vz[k].tolist(),
+                              expected=f"a vector not parallel to {ex[k].round(6).tolist()}")
+        rs = _ro(self.restraints, dtype=bool)
+        if rs.shape != (nn, 6):
+            raise GantryError("restraints must be (n_nodes, 6)", field="restraints", value=rs.shape,
+                              expected=f"({nn}, 6)")
+        if not rs.any():
+            raise GantryError("the frame has no supports", field="supports", value="none",
+                              expected="at least one restrained node (fixed, pinned, or a DOF mask)")
+        pm = _ro(self.point_masses)
+        if pm.shape != (nn,) or np.any(pm < 0) or not np.all(np.isfinite(pm)):
+            raise GantryError("point masses must be finite and >= 0, one per node", field="point_masses",
+                              value=pm.shape, expected=f"({nn},), >= 0 kg")
+        nl = _ro(self.nodal_loads)
+        if nl.shape != (nn, 6) or not np.all(np.isfinite(nl)):
+            raise GantryError("nodal loads must be finite, (n_nodes, 6)", field="nodal_loads",
+                              value=nl.shape, expected=f"({nn}, 6)")
+        tb = _ro(self.top_beam, dtype=int)
+        if tb.ndim != 1 or tb.size < 1 or tb.min() < 0 or tb.max() >= ne:
+            raise GantryError("top beam must list element indices", field="top_beam",
+                              value=tb.tolist(), expected=f"indices 0..{ne - 1}")
+        # chained, along +x, straight, horizontal
+        for a, b in zip(tb[:-1], tb[1:]):
+            if el[a, 1] != el[b, 0]:
+                raise GantryError("top-beam elements must be chained node j -> node i in order",
+                                  field="top_beam", value=[int(a), int(b)],
+                                  expected="consecutive elements sharing a node")
+        # straight: every top-beam element along the first one's axis (the thesis
+        # frame has it along +x; moving loads check that where they need it)
+        if np.any(np.abs(ex[tb] - ex[tb[0]]) > 1e-9):
+            k = int(tb[np.argmax(np.abs(ex[tb] - ex[tb[0]]).max(axis=1))])
+            raise GantryError("top-beam elements must lie on one straight line", field=f"elements[{k}]",
+                              value=ex[k].round(6).tolist(), expected=f"direction {ex[tb[0]].round(6).tolist()}")
+        cp = int(self.cp_node)
+        if not 0 <= cp < nn:
+            raise GantryError("measurement node out of range", field="cp_node", value=cp, expected=f"0..{nn - 1}")
+        groups = tuple(self.element_groups) if self.element_groups else tuple("member" for _ in range(ne))
+        for k, v in (("nodes", nodes), ("node_labels", labels), ("elements", el), ("vecxz", vz),
+                     ("restraints", rs), ("point_masses", pm), ("nodal_loads", nl), ("top_beam", tb),
+                     ("cp_node", cp), ("element_groups", groups)):
+            object.__setattr__(self, k, v)
+
+    # convenience ---------------------------------------------------------
+    @property
+    def n_nodes(self):
+        """Number of nodes."""
+        return self.nodes.shape[0]
+
+    @property
+    def n_elements(self):
+        """Number of elements."""
+        return self.elements.shape[0]
+
+    @property
+    def n_dofs(self):
+        """Total DOFs before supports (6 per node)."""
+        return 6 * self.n_nodes
+
+    @property
+    def lengths(self):
+        """Element lengths [m]."""
+        return np.linalg.norm(self.nodes[self.elements[:, 1]] - self.nodes[self.elements[:, 0]], axis=1)
+
+    @property
+    def top_beam_x(self):
+        """Positions of the top-beam nodes along it from its left end [m], shape (n_top + 1,)."""
+        L = self.lengths[self.top_beam]
+        return np.concatenate([[0.0], np.cumsum(L)])
+
+    @property
+    def top_beam_length(self):
+        """Length of the top beam [m]."""
+        return float(self.top_beam_x[-1])
+
+    def node_index(self, label):
+        """Index of the node called ``label`` in the model file."""
+        try:
+            return self.node_labels.index(str(label))
+        except ValueError:
+            raise GantryError("unknown node", field="node", value=label,
+                              expected=f"one of {list(self.node_labels)[:8]}...") from None
+
+    def element_props(self):
+        """Per-element arrays ``E, G, rho, A, Iy, Iz, J, Ip`` (each shape (ne,))."""
+        mats, secs = self.materials, self.sections
+        return dict(
+            E=np.array([m.E for m in mats]), G=np.array([m.G for m in mats]),
+            rho=np.array([m.rho for m in mats]), A=np.array([s.A for s in secs]),
+            Iy=np.array([s.Iy for s in secs]), Iz=np.array([s.Iz for s in secs]),
+            J=np.array([s.J for s in secs]), Ip=np.array([s.Ip for s in secs]),
+        )
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated again)."""
+        kw = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        kw.update(changes)
+        return Frame(**kw)
+
+    def total_mass(self):
+        """Structural plus point mass [kg]."""
+        p = self.element_props()
+        return float(np.sum(p["rho"] * p["A"] * self.lengths) + self.point_masses.sum())
+
