@@ -61,7 +61,17 @@ class SimulationError(GantryError):
 
 
 def check_positive(name, value, *, unit=""):
-    """Raise GantryError unless ``value`` is a finite number > 0."""
+    """Raise GantryError unless ``value`` is a finite number > 0; return it as float.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : object
+        Value to check.
+    unit : str, optional
+        Unit shown in the expected range.
+    """
     import math
 
     try:
@@ -74,7 +84,17 @@ def check_positive(name, value, *, unit=""):
 
 
 def check_nonnegative(name, value, *, unit=""):
-    """Raise GantryError unless ``value`` is a finite number >= 0."""
+    """Raise GantryError unless ``value`` is a finite number >= 0; return it as float.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : object
+        Value to check.
+    unit : str, optional
+        Unit shown in the expected range.
+    """
     import math
 
     try:
@@ -87,7 +107,15 @@ def check_nonnegative(name, value, *, unit=""):
 
 
 def check_finite(name, value):
-    """Raise GantryError unless every entry of ``value`` is finite."""
+    """Raise GantryError unless every entry of ``value`` is finite; return it as an array.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : array_like
+        Numbers to check.
+    """
     import numpy as np
 
     arr = np.asarray(value, dtype=float)

@@ -143,7 +143,15 @@ _FRAME_SECTIONS = ("model", "materials", "sections", "frame")
 
 
 def parse_model(data: dict, source="<dict>") -> Model:
-    """Build a :class:`Model` from already-parsed TOML data (see :func:`load_model`)."""
+    """Build a :class:`Model` from already-parsed TOML data (see :func:`load_model`).
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML document.
+    source : str
+        Name used for the file in messages.
+    """
     root = _Table(data, "")
     root.path = ""
     meta = _Table(data.get("model", {}), "model")

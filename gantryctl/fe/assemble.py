@@ -32,7 +32,13 @@ __all__ = [
 
 
 def element_rotations(frame: Frame):
-    """Rotation matrices of all elements, shape (ne, 3, 3), rows = local x, y, z."""
+    """Rotation matrices of all elements, shape (ne, 3, 3), rows = local x, y, z.
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame (its ``vecxz`` fix each element's local axes).
+    """
     xi = frame.nodes[frame.elements[:, 0]]
     xj = frame.nodes[frame.elements[:, 1]]
     d = xj - xi
@@ -156,6 +162,13 @@ def check_mechanism(model: FEModel, *, tol=1e-9):
 
     The message lists the DOFs (node label and name) that move in the zero-energy
     mode, so the user sees which supports or connections are missing.
+
+    Parameters
+    ----------
+    model : FEModel
+        Assembled frame.
+    tol : float
+        Eigenvalues of K below ``tol * max(diag K)`` count as zero-energy modes.
     """
     Kff = model.Kff
     n = Kff.shape[0]

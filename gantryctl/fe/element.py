@@ -191,7 +191,13 @@ def rotation_matrix(xi, xj, vecxz):
 
 
 def transformation(R):
-    """12x12 block-diagonal transformation ``T`` (``d_local = T @ d_global``)."""
+    """12x12 block-diagonal transformation ``T`` (``d_local = T @ d_global``).
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3)
+        Element rotation matrix from :func:`rotation_matrix`.
+    """
     T = np.zeros((12, 12))
     for b in range(4):
         T[3 * b:3 * b + 3, 3 * b:3 * b + 3] = R
