@@ -157,27 +157,37 @@ def assemble(frame: Frame) -> FEModel:
     return FEModel(frame, K, M, free, edofs, R)
 
 
-def check_mechanism(model: FEModel, *, tol=1e-9):
+def _mechanism_scale(model):
+    """Largest diag(K)/diag(M) ratio: the stiffest 'element frequency squared'."""
+    dk, dm = model.Kff.diagonal(), model.Mff.diagonal()
+    ok = dm > 0
+    return float(np.max(np.abs(dk[ok]) / dm[ok])) if ok.any() else float(np.abs(dk).max())
+
+
+def check_mechanism(model: FEModel, *, tol=1e-15, eig=None):
     """Raise :class:`SingularFrameError` if K on the free DOFs is singular.
 
-    The message lists the DOFs (node label and name) that move in the zero-energy
-    mode, so the user sees which supports or connections are missing.
+    A zero-energy mode is an eigenvalue omega^2 of (K, M) below ``tol`` times the
+    stiffest diag(K)/diag(M) ratio. Judging K against M, rather than K alone, keeps
+    the test mesh-independent: the lowest omega^2 of a supported frame falls only as
+    h^4 relative to that ratio (7e-14 at 64x top-beam refinement), while a true
+    mechanism sits at round-off (~1e-18). The message lists the DOFs (node label and
+    name) that move in the zero-energy mode, so the user sees which supports or
+    connections are missing.
 
     Parameters
     ----------
     model : FEModel
         Assembled frame.
     tol : float
-        Eigenvalues of K below ``tol * max(diag K)`` count as zero-energy modes.
+        Relative threshold on omega^2 (see above).
+    eig : tuple of ndarray, optional
+        ``(omega2, shapes_free)`` of the lowest modes if already computed.
     """
-    Kff = model.Kff
-    n = Kff.shape[0]
-    scale = float(np.abs(Kff.diagonal()).max())
-    if n <= 1500:
-        w, V = sla.eigh(Kff.toarray(), subset_by_index=[0, min(5, n - 1)])
-    else:
-        w, V = spla.eigsh(Kff + scale * 1e-12 * sp.identity(n), k=6, sigma=-scale * 1e-9, which="LM")
-    bad = w <= tol * scale
+    if eig is None:
+        eig = _eig(model.Kff, model.Mff, min(6, model.n_free))
+    w2, V = eig
+    bad = w2 <= tol * _mechanism_scale(model)
     if not bad.any():
         return
     v = np.abs(V[:, bad]).max(axis=1)
@@ -269,14 +279,22 @@ class Modes:
 
 
 def _eig(Kff, Mff, n):
+    """Lowest ``n`` eigenpairs of (K, M), mass-normalised, ascending.
+
+    Small problems use a dense solve of the shifted pencil (M, K + M): it tolerates a
+    singular M (zero torsional inertia) and a free-floating K, and stays accurate on
+    fine meshes. Larger ones use sparse shift-invert (ARPACK) about sigma = -1, which
+    keeps K - sigma M definite for free frames too; measured break-even ~250 DOFs.
+    """
     nf = Kff.shape[0]
-    if nf <= 600 or n >= nf // 2:
-        w, V = sla.eigh(Kff.toarray(), Mff.toarray(), subset_by_index=[0, n - 1])
+    if nf <= 250 or n >= nf // 2:
+        Md = Mff.toarray()
+        mu, V = sla.eigh(Md, (Kff + Mff).toarray(), subset_by_index=[nf - n, nf - 1])
+        w = 1.0 / mu[::-1] - 1.0
+        V = V[:, ::-1]
+        V = V / np.sqrt(np.einsum("ij,ij->j", V, Md @ V))
         return w, V
-    # shift-invert about a small negative shift: K - sigma M stays positive definite even
-    # for a free-floating frame, and the lowest modes converge first
-    sigma = -1.0
-    w, V = spla.eigsh(Kff, k=n, M=Mff, sigma=sigma, which="LM")
+    w, V = spla.eigsh(Kff, k=n, M=Mff, sigma=-1.0, which="LM")
     order = np.argsort(w)
     return w[order], V[:, order]
 
@@ -303,9 +321,9 @@ def modal_analysis(model: FEModel, n_modes=10, *, check=True) -> Modes:
         raise GantryError("number of modes out of range", field="n_modes", value=n_modes,
                           expected=f"an integer 1..{nf} (the free DOFs)")
     n = int(n_modes)
-    if check:
-        check_mechanism(model)
     w2, V = _eig(model.Kff, model.Mff, n)
+    if check:
+        check_mechanism(model, eig=(w2, V))
     w2 = np.where(np.abs(w2) < 1e-9 * max(abs(w2).max(), 1.0), 0.0, w2)
     omega = np.sqrt(np.maximum(w2, 0.0))
     shapes = model.expand(V)
