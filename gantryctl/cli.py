@@ -19,6 +19,7 @@ from .errors import GantryError
 COMMANDS = {
     "modal": "natural frequencies and mode types of a frame model",
     "simulate": "run a load-case scenario (moving force / moving mass / crane)",
+    "linearize": "linear state-space plant of the crane on the flexible frame at a trolley position",
     "demo": "the main job on the shipped default model",
 }
 
