@@ -100,10 +100,11 @@ class TopBeamSupport:
         self.lengths = np.diff(self.x_nodes)
         self.dofs = model.free_index(model.element_dofs[fr.top_beam])
         self.n_elements = len(fr.top_beam)
-        # element e holds x in [lo, hi); the last one holds the right end too
+        # element e holds x in [lo, hi); the last one holds the right end too, and
+        # anything outside [lo[0], hi[-1]) goes to locate(), which reports it
         self.x_nodes_lo = self.x_nodes[:-1].copy()
         self.x_nodes_hi = self.x_nodes[1:].copy()
-        self.x_nodes_hi[-1] = np.inf
+        self.x_nodes_hi[-1] = self.length * (1 + 1e-9)
 
     def locate(self, x, t=None):
         """Index of the top-beam element holding position ``x`` [m] (right-continuous)."""
@@ -489,13 +490,25 @@ class CoupledSimulator:
         SX = ca.SX
         xc = SX.sym("xc", nxc)
         G = SX.sym("G", 8, ns)
-        u0, u1 = SX.sym("u0", 3), SX.sym("u1", 3)
+        u0, u1 = SX.sym("u0", 3, 3), SX.sym("u1", 3)  # u0 columns: inputs at the RK4 stages t, t + dt/2, t + dt
         pf0, pf1 = SX.sym("pf0", npf), SX.sym("pf1", npf)
         Ge = SX.sym("Ge", ns, ns)
         pc = SX.sym("pc", self.p_crane.size)
         dt, a0, a1c = SX.sym("dt"), SX.sym("a0"), SX.sym("a1")
         m = self.m_move
-        xc1 = cm.crane_step(xc, G[0, :].T, G[1, :].T, G[2, :].T, u0, ca.vertcat(pc, pf0), dt)
+        # RK4 with the support on a constant-acceleration path and the inputs sampled at
+        # the stage times (a zero-order hold would make smooth drives first order)
+        s0, sd0, sdd0 = G[0, :].T, G[1, :].T, G[2, :].T
+        p0 = ca.vertcat(pc, pf0)
+
+        def f(x, tau, u):
+            return cm.crane_rhs(x, s0 + tau * sd0 + 0.5 * tau**2 * sdd0, sd0 + tau * sdd0, sdd0, u, p0)[0]
+
+        k1 = f(xc, 0, u0[:, 0])
+        k2 = f(xc + 0.5 * dt * k1, 0.5 * dt, u0[:, 1])
+        k3 = f(xc + 0.5 * dt * k2, 0.5 * dt, u0[:, 1])
+        k4 = f(xc + dt * k3, dt, u0[:, 2])
+        xc1 = xc + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         s1, sd1, sdd1, hm, hc = (G[i, :].T for i in range(3, 8))
         xcd1, f_s, drive = cm.crane_rhs(xc1, s1, sd1, sdd1, u1, ca.vertcat(pc, pf1))
         names = cm.crane_state_names
@@ -578,7 +591,7 @@ class CoupledSimulator:
         return q[:self.n]
 
     # -- the run --------------------------------------------------------------------------
-    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None):
+    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None, energy=False, hold=False):
         """Integrate from t = 0 to ``t_end``.
 
         Parameters
@@ -590,13 +603,20 @@ class CoupledSimulator:
             End time [s].
         inputs : callable or ndarray
             ``inputs(t) -> (u0, f_z, f_h)``: drive force [N] or acceleration [m/s^2],
-            lateral force [N], hoist force [N]; or an array (n_steps + 1, 3) of them at
-            the time levels.
+            lateral force [N], hoist force [N]; or an array (2 n_steps + 1, 3) of them at
+            every half step.
         q0, v0 : ndarray, optional
             Initial frame displacement and velocity on the free DOFs; default: static
             deflection under the crane at rest, zero velocity.
         progress : bool, optional
             Show a progress bar (default: when the run has more than 4000 steps).
+        hold : bool
+            Hold each step's inputs at their value at the start of the step (exact for a
+            piecewise-constant drive that switches on the time grid); otherwise RK4
+            samples them at its stage times.
+        energy : bool
+            Record the total mechanical energy (frame strain + kinetic, crane kinetic +
+            potential) in ``info["energy"]`` [J] (one extra call per step).
 
         Returns
         -------
@@ -610,13 +630,21 @@ class CoupledSimulator:
         nst = int(round(t_end / self.dt))
         dt = self.dt
         time = np.arange(nst + 1) * dt
+        # inputs at every half step: RK4 samples the drive at its stage times when it
+        # is smooth; a piecewise-constant drive (switching on the time grid) is held
+        half = np.arange(2 * nst + 1) * (0.5 * dt)
         if callable(inputs):
-            Uin = np.array([np.asarray(inputs(t), dtype=float) for t in time])
+            Uh = np.array([np.asarray(inputs(t), dtype=float) for t in half])
         else:
-            Uin = np.asarray(inputs, dtype=float)
-        if Uin.shape != (nst + 1, 3) or not np.all(np.isfinite(Uin)):
-            raise GantryError("inputs must give 3 finite values per time level", field="inputs",
-                              value=Uin.shape, expected=f"({nst + 1}, 3) finite")
+            Uh = np.asarray(inputs, dtype=float)
+        if Uh.shape != (2 * nst + 1, 3) or not np.all(np.isfinite(Uh)):
+            raise GantryError("inputs must give 3 finite values per half step", field="inputs",
+                              value=Uh.shape, expected=f"({2 * nst + 1}, 3) finite")
+        Uin = Uh[::2]
+        if hold:
+            Ustage = np.repeat(Uin[:-1, None, :], 3, axis=1)
+        else:
+            Ustage = np.stack([Uh[0:-1:2], Uh[1::2], Uh[2::2]], axis=1)
         xc = np.asarray(xc0, dtype=float).ravel().copy()
         if xc.size != cm.n_xc or not np.all(np.isfinite(xc)):
             raise GantryError("wrong or non-finite crane state", field="xc0", value=xc.size,
@@ -671,6 +699,9 @@ class CoupledSimulator:
         cf = np.zeros((nst + 1, 3))
         its = np.ones(nst + 1, dtype=int)
         crane[0, col] = xc
+        E_h = np.zeros(nst + 1) if energy else None
+        if energy:
+            E_h[0] = self._energy(X, xc, e)
         xdd_h[0], drv_h[0] = xcd0[ixd], float(drive0[0])
         outs[0] = X[0, self.out_dofs]
         cf[0] = np.linalg.lstsq(N.T, f_s0, rcond=None)[0]
@@ -683,6 +714,7 @@ class CoupledSimulator:
         cuts = np.cumsum([0] + self._in_sizes)
         v_xc, v_G, v_u0, v_u1, v_pf0, v_pf1, v_Ge = (vin[cuts[i]:cuts[i + 1]] for i in range(7))
         vin[cuts[7]:] = np.concatenate([pc, [dt, a0c, a1c]])
+        v_tail = vin[cuts[8]:cuts[9]]  # the time step of the crane part
         oc = np.cumsum([0] + self._out_sizes)
         ns = sup.n_s
         Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
@@ -696,7 +728,7 @@ class CoupledSimulator:
         bar = _progress(progress, nst)
         try:
             for k in range(1, nst + 1):
-                v_u0[:] = Uin[k - 1]
+                v_u0[:] = Ustage[k - 1].ravel()  # column-major (3 x 3): stage-major rows
                 v_u1[:] = Uin[k]
                 X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
                 idx = nm.idx[e]
@@ -715,11 +747,30 @@ class CoupledSimulator:
                     if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
                         e1 = sup.locate(o[ix], k * dt)
                         idx1 = nm.idx[e1]
-                        Gt[:, 3:] = X[:, idx1].T @ P[3:].T
+                        # split the crane step at the node: the FE curvature (u'', in the
+                        # centrifugal term u'' x_dot^2) jumps there; one step across it
+                        # would cost an O(dt) error per crossing
+                        xb = hi[e] if o[ix] >= hi[e] else lo[e]
+                        tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
+                        v_tail[0] = tau
+                        o = fn(vin)  # first part on element e (only the crane state is used)
+                        v_xc[:] = o[oc[0]:oc[1]]
+                        # frame motion at t + tau under the step's constant acceleration guess
+                        G_e1 = X[:, idx1].T @ P.T
+                        s_e1, sd_e1, sdd_e1 = G_e1[:, 0], G_e1[:, 1], G_e1[:, 2]
+                        Gt[:, 0] = s_e1 + tau * sd_e1 + 0.5 * tau * tau * sdd_e1
+                        Gt[:, 1] = sd_e1 + tau * sdd_e1
+                        Gt[:, 2] = sdd_e1
+                        Gt[:, 3:] = G_e1[:, 3:]
                         v_G[:] = Gt.ravel()
+                        v_pf0[:] = sup.params(e1)
                         v_pf1[:] = sup.params(e1)
                         v_Ge[:] = Gm[e1].ravel()
+                        v_tail[0] = dt - tau
                         o = fn(vin)
+                        v_tail[0] = dt
+                        v_xc[:] = xc
+                        v_pf0[:] = pf
                     else:
                         idx1 = idx
                     xc1 = o[oc[0]:oc[1]].copy()
@@ -731,10 +782,12 @@ class CoupledSimulator:
                     a_1 = a0c * (q1 - X[0]) - a2 * X[1] - a3 * X[2]
                     if not iterated:
                         break
+                    # converged when neither the crane state nor the frame displacement
+                    # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
                     if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
-                            and np.max(np.abs(a_1 - X[3])) <= tol * (1.0 + np.max(np.abs(a_1))):
+                            and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
                         break
-                    xc_prev = xc1
+                    xc_prev, q_prev = xc1, q1
                     X[3] = a_1
                 else:
                     if not fixed:
@@ -752,6 +805,8 @@ class CoupledSimulator:
                 drv_h[k] = o[oc[2]]
                 outs[k] = q1[self.out_dofs]
                 cf[k] = o[oc[5]:oc[6]]
+                if energy:
+                    E_h[k] = self._energy(X, xc, e)
                 if k % check_every == 0 or k == nst:
                     self._check_state(xc, X, names, iphi, k, dt, crane, check_every)
                     if bar is not None:
@@ -761,7 +816,22 @@ class CoupledSimulator:
                 bar.close()
         info = {"coupling": self.coupling, "dt": dt, "n_steps": nst, "n_free": self.n,
                 "crane_state_names": names, "trolley": self.trolley}
+        if energy:
+            info["energy"] = E_h
         return CraneRun(time, crane, xdd_h, drv_h, outs, self.out_names, cf, its, info)
+
+    def _energy(self, X, xc, e):
+        """Frame strain + kinetic energy plus the crane's kinetic + potential energy [J]."""
+        n = self.n
+        q, v = X[0, :n], X[1, :n]
+        Ef = 0.5 * v @ (self.nm.M @ v) + 0.5 * q @ (self.nm.K @ q) - self.F_ext @ q
+        cm = self.crane_model
+        nc = cm.n_c
+        idx = self.nm.idx[e]
+        qq = np.concatenate([X[0, idx], xc[:nc]])
+        qd = np.concatenate([X[1, idx], xc[nc:]])
+        T, V = cm.energy(qq, qd, np.concatenate([self.p_crane, self.support.params(e)]))
+        return float(Ef + float(T) + float(V))
 
     @staticmethod
     def _check_state(xc, X, names, iphi, k, dt, crane, every):

@@ -1,0 +1,431 @@
+"""Load cases I and III: a trolley with a swinging payload on the flexible framework.
+
+``run_crane`` puts together the frame FE (:mod:`gantryctl.fe`), the CasADi crane model
+(:mod:`gantryctl.eom`) and the coupled integrator (:mod:`gantryctl.coupled`) for the
+thesis' four flexibility settings (Table 5.5):
+
+============  ===========  ============
+flexibility   frame        hoist cable
+============  ===========  ============
+``rigid``     rigid        rigid
+``cable``     rigid        elastic
+``frame``     elastic      rigid
+``full``      elastic      elastic
+============  ===========  ============
+
+Case I is a trolley held at c_p with an initial swing (:class:`FixedTrolley`); case III
+a trolley driven along the top beam by a force (:class:`BangBang`, :class:`Harmonic`,
+:class:`SampledForce`) or by a prescribed trajectory (:class:`Prescribed`). SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit
+from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
+from .errors import GantryError, SimulationError, check_nonnegative, check_positive
+from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
+from .params import Frame
+
+__all__ = [
+    "FLEXIBILITIES",
+    "FixedTrolley",
+    "BangBang",
+    "Harmonic",
+    "SampledForce",
+    "Prescribed",
+    "run_crane",
+    "frame_damping",
+]
+
+FLEXIBILITIES = ("rigid", "cable", "frame", "full")
+
+
+# ----------------------------------------------------------------------------------------
+# drives: what moves the trolley
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FixedTrolley:
+    """The trolley held in place (case I): prescribed zero acceleration."""
+
+    mode = "acceleration"
+    piecewise_constant = True
+
+    def __call__(self, t):
+        """Drive input at time ``t`` [s]: 0 m/s^2."""
+        return 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class BangBang:
+    """Bang-bang drive force: +F over [0, t1), -F over [t1, 2 t1), then 0.
+
+    Parameters
+    ----------
+    force : float
+        Magnitude F [N].
+    t1 : float
+        Switching time [s]; the force ends at ``2 t1``.
+    """
+
+    force: float
+    t1: float
+    mode = "force"
+    piecewise_constant = True
+
+    def __post_init__(self):
+        check_positive("BangBang.force", self.force, unit="N")
+        check_positive("BangBang.t1", self.t1, unit="s")
+
+    @classmethod
+    def for_distance(cls, distance, total_mass, duration):
+        """The pulse that moves a rigid ``total_mass`` [kg] by ``distance`` [m] in ``duration`` [s].
+
+        Parameters
+        ----------
+        distance : float
+            Travel [m].
+        total_mass : float
+            Trolley plus payload [kg].
+        duration : float
+            Length of the whole pulse 2 t1 [s] (the thesis removes the force at 13 s).
+        """
+        d = check_positive("distance", distance, unit="m")
+        T = check_positive("duration", duration, unit="s")
+        return cls(force=check_positive("total_mass", total_mass, unit="kg") * 4.0 * d / T**2, t1=0.5 * T)
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        if t < self.t1:
+            return self.force
+        if t < 2.0 * self.t1:
+            return -self.force
+        return 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    """Harmonic drive force ``F sin(omega t)`` for ``t < t_off``.
+
+    Parameters
+    ----------
+    force : float
+        Amplitude [N].
+    omega : float
+        Circular frequency [rad/s].
+    t_off : float
+        Time the force stops [s] (inf: never).
+    """
+
+    force: float
+    omega: float
+    t_off: float = math.inf
+    mode = "force"
+    piecewise_constant = False
+
+    def __post_init__(self):
+        check_positive("Harmonic.force", self.force, unit="N")
+        check_positive("Harmonic.omega", self.omega, unit="rad/s")
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        return self.force * math.sin(self.omega * t) if t < self.t_off else 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class SampledForce:
+    """Drive force sampled at times ``t``, linearly interpolated, 0 outside.
+
+    Parameters
+    ----------
+    t : array_like
+        Increasing sample times [s].
+    f : array_like
+        Forces [N].
+    """
+
+    t: tuple
+    f: tuple
+    mode = "force"
+    piecewise_constant = False
+
+    def __post_init__(self):
+        t, f = np.asarray(self.t, float), np.asarray(self.f, float)
+        if t.ndim != 1 or t.shape != f.shape or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise GantryError("sampled force needs matching increasing times and values", field="drive.t",
+                              value=(t.shape, f.shape), expected="1-D arrays of one length >= 2, t increasing")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+            raise GantryError("sampled force contains non-finite values", field="drive.f")
+        object.__setattr__(self, "t", tuple(t))
+        object.__setattr__(self, "f", tuple(f))
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        return float(np.interp(t, self.t, self.f, left=0.0, right=0.0))
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class Prescribed:
+    """A prescribed trolley trajectory (its acceleration drives the crane).
+
+    Parameters
+    ----------
+    trajectory : object
+        Anything with ``x(t)``, ``xdot(t)``, ``xddot(t)`` [m, m/s, m/s^2], e.g. the
+        profiles of :mod:`gantryctl.loads`.
+    """
+
+    trajectory: object
+    mode = "acceleration"
+    piecewise_constant = False
+
+    def __call__(self, t):
+        """Trolley acceleration at ``t`` [m/s^2]."""
+        return float(np.asarray(self.trajectory.xddot(t)))
+
+    def initial(self, x0=None):
+        """Initial position [m] and speed [m/s] of the trajectory."""
+        return float(np.asarray(self.trajectory.x(0.0))), float(np.asarray(self.trajectory.xdot(0.0)))
+
+
+# ----------------------------------------------------------------------------------------
+def frame_damping(model: FEModel, zeta):
+    """Rayleigh damping matrix on the free DOFs from the two lowest modes (Eq. 53-54).
+
+    Parameters
+    ----------
+    model : FEModel
+        Assembled frame.
+    zeta : float
+        Damping ratio [-] at both modes; 0 returns a zero matrix.
+    """
+    z = check_nonnegative("damping", zeta)
+    if z == 0.0:
+        return 0.0 * model.Mff
+    w = modal_analysis(model, 2).omega
+    a, b = rayleigh_coefficients(w[0], w[1], z)
+    return (a * model.Mff + b * model.Kff).tocsr()
+
+
+def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi0=0.0, delta0="static",
+              t_end, dt=0.005, flexibility="full", damping=0.0, coupling="corrected", planar=False,
+              nodes=(), progress=None, compile=True):
+    """Simulate a trolley with a swinging payload on the frame (cases I and III).
+
+    Parameters
+    ----------
+    frame : Frame or FEModel
+        The crane framework (top beam along +x).
+    crane : CraneParams
+        Trolley, payload and cable.
+    drive : FixedTrolley, BangBang, Harmonic, SampledForce or Prescribed, optional
+        What moves the trolley; default :class:`FixedTrolley` (case I).
+    x0 : float, optional
+        Initial trolley position along the top beam [m]; default c_p (its centre), or
+        the trajectory's start for :class:`Prescribed`.
+    theta0, phi0 : float
+        Initial swing angles [rad] (at rest).
+    delta0 : float or "static"
+        Initial cable stretch [m]; "static" is ``m_p g / k``.
+    t_end : float
+        Duration [s].
+    dt : float
+        Time step [s] (thesis: 0.005).
+    flexibility : {"rigid", "cable", "frame", "full"}
+        Which parts are elastic (Table 5.5).
+    damping : float
+        Rayleigh damping ratio of the frame at its two lowest modes [-].
+    coupling : {"corrected", "thesis", "iterated"}
+        Frame-crane coupling (see :mod:`gantryctl.coupled`).
+    planar : bool
+        Planar swing (phi = 0), as chapter 6's controllers assume.
+    nodes : sequence of str
+        Extra frame nodes (labels) whose displacements to record.
+    progress : bool, optional
+        Progress bar; default on for long runs.
+    compile : bool
+        Natively compile the crane step (see :mod:`gantryctl.compiled`).
+
+    Returns
+    -------
+    CraneRun
+        Time histories; ``info`` holds the settings, the static deflection at c_p
+        under the crane at its initial position, and the RK4 step limit.
+    """
+    if flexibility not in FLEXIBILITIES:
+        raise GantryError("unknown flexibility", field="flexibility", value=flexibility,
+                          expected=", ".join(FLEXIBILITIES))
+    if not isinstance(crane, CraneParams):
+        raise GantryError("crane parameters must be CraneParams", field="crane", value=type(crane).__name__)
+    fem = frame if isinstance(frame, FEModel) else assemble(frame)
+    fr = fem.frame
+    drive = FixedTrolley() if drive is None else drive
+    rigid_cable = flexibility in ("rigid", "frame")
+    if rigid_cable:
+        crane = CraneParams(crane.m_T, crane.m_p, crane.l_p, math.inf, crane.g, crane.c_theta, crane.c_phi,
+                            crane.c_delta)
+    L = fr.top_beam_length
+    if isinstance(drive, Prescribed):
+        xs, vs = drive.initial()
+    else:
+        xs = 0.5 * L if x0 is None else float(x0)
+        vs = 0.0
+    if not 0.0 <= xs <= L:
+        raise GantryError("initial trolley position off the top beam", field="x0", value=xs,
+                          expected=f"0 <= x0 <= {L:g} m")
+    if planar and phi0:
+        raise GantryError("a planar model has no out-of-plane swing", field="phi0", value=phi0, expected="0")
+    check_swing_angles(phi0)
+    if not abs(theta0) < math.pi / 2:
+        raise GantryError("initial in-plane swing out of range", field="theta0", value=theta0,
+                          expected="|theta0| < pi/2 rad")
+    d0 = static_stretch(crane) if (delta0 == "static" and not rigid_cable) else (0.0 if rigid_cable else float(delta0))
+    if not rigid_cable and d0 <= -crane.l_p:
+        raise GantryError("initial stretch makes the cable length non-positive", field="delta0", value=d0,
+                          expected=f"> {-crane.l_p} m")
+    c0 = [xs, theta0] + ([] if planar else [phi0]) + ([] if rigid_cable else [d0])
+    xc0 = np.array(c0 + [vs] + [0.0] * (len(c0) - 1))
+    inputs = lambda t: (drive(t), 0.0, 0.0)  # noqa: E731
+    cp = fr.cp_node
+    labels = ["cp"] + [str(n) for n in nodes]
+    node_idx = [cp] + [fr.node_index(n) for n in nodes]
+    info = {"flexibility": flexibility, "drive": type(drive).__name__,
+            "rk4_dt_limit": rk4_dt_limit(crane, rigid_cable, drive.mode)}
+    if flexibility in ("rigid", "cable"):
+        run = _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, labels, L)
+    else:
+        sup = TopBeamSupport(fem)
+        dofs, names = [], []
+        for lab, ni in zip(labels, node_idx):
+            for d in ("ux", "uy", "uz"):
+                dofs.append(fem.dof(ni, d))
+                names.append(f"{lab}.{d}")
+        fidx = fem.free_index(dofs)
+        # a restrained output DOF reads the dummy slot (always zero)
+        fidx = np.where(fidx >= 0, fidx, fem.n_free)
+        C = frame_damping(fem, damping)
+        sim = CoupledSimulator(fem.Mff, C, fem.Kff, sup, crane, dt, rigid_cable=rigid_cable, planar=planar,
+                               trolley=drive.mode, coupling=coupling, output_dofs=fidx, output_names=names,
+                               compile=compile)
+        run = sim.run(xc0, t_end, inputs, progress=progress, hold=drive.piecewise_constant)
+        q_st = sim.static_state(xs, xc0, np.array([drive(0.0), 0, 0]))
+        info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in fem.free_index(dofs[:3])]
+    run.info.update(info)
+    return run
+
+
+_RIGID_INTEGRATORS = {}
+
+
+def _rigid_simulate(cm, x0, Ust, p, dt, chunk=1000):
+    """RK4 of the rigid-frame crane with inputs given at the stage times, rolled in CasADi.
+
+    ``Ust`` is (9, N): the 3 inputs at t, t + dt/2 and t + dt of every step.
+    """
+    import casadi as ca
+
+    def step_fn():
+        x = ca.SX.sym("x", cm.n_x)
+        u = ca.SX.sym("u", 9)
+        pp = ca.SX.sym("p", cm.n_p)
+        h = ca.SX.sym("dt")
+        ps = np.zeros(cm.n_ps)
+        f = lambda xx, uu: cm.rhs(xx, uu, pp, ps)[0]  # noqa: E731
+        k1 = f(x, u[0:3])
+        k2 = f(x + 0.5 * h * k1, u[3:6])
+        k3 = f(x + 0.5 * h * k2, u[3:6])
+        k4 = f(x + h * k3, u[6:9])
+        return ca.Function("rk4s", [x, u, pp, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+    key = (id(cm), chunk)
+    if key not in _RIGID_INTEGRATORS:
+        F = step_fn()
+        x, U, pp, h = ca.MX.sym("x", cm.n_x), ca.MX.sym("U", 9, chunk), ca.MX.sym("p", cm.n_p), ca.MX.sym("h")
+        acc = F.mapaccum(chunk)
+        _RIGID_INTEGRATORS[key] = (F, ca.Function("rk4s_roll", [x, U, pp, h],
+                                                  [acc(x, U, ca.repmat(pp, 1, chunk), ca.repmat(h, 1, chunk))]))
+    F, roll = _RIGID_INTEGRATORS[key]
+    n = Ust.shape[1]
+    out = np.empty((cm.n_x, n + 1))
+    out[:, 0] = x0
+    k, xk = 0, np.asarray(x0, float)
+    while k + chunk <= n:
+        Xc = np.asarray(roll(xk, Ust[:, k:k + chunk], p, dt))
+        out[:, k + 1:k + 1 + chunk] = Xc
+        xk = Xc[:, -1]
+        k += chunk
+    while k < n:  # the remainder, step by step
+        xk = np.asarray(F(xk, Ust[:, k], p, dt)).ravel()
+        out[:, k + 1] = xk
+        k += 1
+    return out
+
+
+def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, labels, L):
+    """Crane on a rigid frame: the monolithic CasADi integrator (RK4, many steps per call)."""
+    t_end = check_positive("t_end", t_end, unit="s")
+    dt = check_positive("dt", dt, unit="s")
+    lim = rk4_dt_limit(crane, rigid_cable, drive.mode)
+    if dt > lim:
+        raise GantryError("time step too large for RK4 on the crane's fastest mode", field="dt", value=dt,
+                          expected=f"dt <= {lim:.4g} s for these crane parameters")
+    cm = build_crane_model(rigid_field(), rigid_cable=rigid_cable, planar=planar, trolley=drive.mode)
+    nst = int(round(t_end / dt))
+    time = np.arange(nst + 1) * dt
+    # inputs at the RK4 stage times (held over the step for piecewise-constant drives)
+    Uh = np.array([inputs(t) for t in np.arange(2 * nst + 1) * (0.5 * dt)], dtype=float)
+    if drive.piecewise_constant:
+        Ust = np.repeat(Uh[0:-1:2], 3, axis=1)
+    else:
+        Ust = np.hstack([Uh[0:-1:2], Uh[1::2], Uh[2::2]])
+    X = _rigid_simulate(cm, xc0, Ust.T, cm.pack_params(crane), dt)
+    U = Uh[0:-1:2].T
+    if not np.all(np.isfinite(X)):
+        k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
+        raise SimulationError("the state became non-finite", field="state", value=f"t = {time[k]:.4g} s")
+    names = cm.crane_state_names
+    ix = names.index("x_T")
+    off = np.flatnonzero((X[ix] < -1e-9 * L) | (X[ix] > L * (1 + 1e-9)))
+    if off.size:
+        k = int(off[0])
+        raise SimulationError(f"the trolley left the top beam at t = {time[k]:.4g} s", field="x_T",
+                              value=float(X[ix, k]), expected=f"0 <= x_T <= {L:g} m")
+    crane_h = np.zeros((nst + 1, 8))
+    for i, nm in enumerate(names):
+        crane_h[:, CraneRun.CRANE_NAMES.index(nm)] = X[i]
+    # accelerations and drive force from the rhs at the stored states
+    xdd = np.zeros(nst + 1)
+    drv = np.zeros(nst + 1)
+    p = cm.pack_params(crane)
+    Uf = np.vstack([U.T, U.T[-1:]]) if nst else np.zeros((1, 3))
+    ixd = names.index("x_T_dot")
+    F = cm.crane_rhs.map(nst + 1)
+    xd, _, fd = F(X, np.zeros((0, nst + 1)), np.zeros((0, nst + 1)), np.zeros((0, nst + 1)), Uf.T,
+                  np.repeat(p[:, None], nst + 1, axis=1))
+    xdd[:] = np.asarray(xd)[ixd]
+    drv[:] = np.asarray(fd).ravel()
+    names_out = tuple(f"{lab}.{d}" for lab in labels for d in ("ux", "uy", "uz"))
+    return CraneRun(time, crane_h, xdd, drv, np.zeros((nst + 1, len(names_out))), names_out,
+                    np.zeros((nst + 1, 3)), np.ones(nst + 1, dtype=int),
+                    {"coupling": "none (rigid frame)", "dt": dt, "n_steps": nst, "crane_state_names": names,
+                     "trolley": drive.mode})
