@@ -429,3 +429,237 @@ def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, 
                     np.zeros((nst + 1, 3)), np.ones(nst + 1, dtype=int),
                     {"coupling": "none (rigid frame)", "dt": dt, "n_steps": nst, "crane_state_names": names,
                      "trolley": drive.mode})
+
+
+# ----------------------------------------------------------------------------------------
+# scenario files for cases I and III
+# ----------------------------------------------------------------------------------------
+#: Parameters a case I/III scenario can sweep (``[scenario.sweep] parameter``).
+SWEEPABLE = ("damping", "theta0_deg", "phi0_deg", "m_p", "m_T", "l_p", "k", "section_scale", "distance",
+             "omega_factor", "flexibility")
+
+_CRANE_KEYS = {"name", "description", "case", "frame", "dt", "t_end", "damping", "coupling", "planar",
+               "flexibility", "nodes", "notes", "crane", "initial", "drive", "sweep"}
+
+
+@dataclass(frozen=True)
+class CraneRunSpec:
+    """One run of a case I/III scenario.
+
+    Attributes
+    ----------
+    label : str
+        Short name ("full", "damping=0.003", ...).
+    frame : Frame
+        The framework (possibly with scaled sections).
+    crane : CraneParams
+        Crane parameters.
+    kwargs : dict
+        Keyword arguments of :func:`run_crane`.
+    """
+
+    label: str
+    frame: Frame
+    crane: CraneParams
+    kwargs: dict
+
+
+def _num(t, key, default=None, *, path, positive=False, nonneg=False):
+    v = t.get(key, default)
+    if v is None:
+        raise GantryError("missing required key", field=f"{path}.{key}", expected="a number")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise GantryError("must be a finite number", field=f"{path}.{key}", value=v, expected="a number")
+    if positive and v <= 0:
+        raise GantryError("must be > 0", field=f"{path}.{key}", value=v, expected="> 0")
+    if nonneg and v < 0:
+        raise GantryError("must be >= 0", field=f"{path}.{key}", value=v, expected=">= 0")
+    return float(v)
+
+
+def _check_keys(t, allowed, path):
+    bad = sorted(set(t) - set(allowed))
+    if bad:
+        raise GantryError("unknown key(s): " + ", ".join(bad), field=f"{path}.{bad[0]}", value=bad[0],
+                          expected="one of " + ", ".join(sorted(allowed)))
+
+
+def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
+    """Runs of a case I/III scenario table (``[scenario]`` with ``case = "I"`` or ``"III"``).
+
+    Parameters
+    ----------
+    sc : dict
+        The ``[scenario]`` table (with its ``crane``, ``initial``, ``drive``, ``sweep``
+        sub-tables); see ``docs/scenarios.md``.
+    frame_model : Model
+        The framework model the scenario names.
+    source : str
+        File name for messages.
+
+    Returns
+    -------
+    list of CraneRunSpec
+    """
+    _check_keys(sc, _CRANE_KEYS, "scenario")
+    case = sc.get("case")
+    if case not in ("I", "III"):
+        raise GantryError("a crane scenario is case I or III", field="scenario.case", value=case, expected="I or III")
+    ct = sc.get("crane")
+    if not isinstance(ct, dict):
+        raise GantryError("missing crane table", field="scenario.crane", expected="m_T, m_p, l_p, k [, g, c_theta...]")
+    _check_keys(ct, {"m_T", "m_p", "l_p", "k", "g", "c_theta", "c_phi", "c_delta"}, "scenario.crane")
+    base_crane = dict(m_T=_num(ct, "m_T", path="scenario.crane", positive=True),
+                      m_p=_num(ct, "m_p", path="scenario.crane", positive=True),
+                      l_p=_num(ct, "l_p", path="scenario.crane", positive=True),
+                      k=_num(ct, "k", path="scenario.crane", positive=True))
+    for opt in ("g", "c_theta", "c_phi", "c_delta"):
+        if opt in ct:
+            base_crane[opt] = _num(ct, opt, path="scenario.crane", nonneg=True)
+    it = sc.get("initial", {})
+    _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0"}, "scenario.initial")
+    init = {"theta0_deg": _num(it, "theta0_deg", 0.0, path="scenario.initial"),
+            "phi0_deg": _num(it, "phi0_deg", 0.0, path="scenario.initial")}
+    x0 = it.get("x0")
+    if x0 is not None:
+        x0 = _num(it, "x0", path="scenario.initial")
+    delta0 = it.get("delta0", "static")
+    dr = sc.get("drive", {"kind": "fixed"})
+    kind = dr.get("kind", "fixed")
+    if case == "I" and kind != "fixed":
+        raise GantryError("case I holds the trolley still", field="scenario.drive.kind", value=kind, expected="fixed")
+    common = dict(dt=_num(sc, "dt", 0.005, path="scenario", positive=True),
+                  t_end=_num(sc, "t_end", path="scenario", positive=True),
+                  coupling=sc.get("coupling", "corrected"), planar=bool(sc.get("planar", False)),
+                  nodes=tuple(sc.get("nodes", ())))
+    base = {"damping": _num(sc, "damping", 0.0, path="scenario", nonneg=True), **init, **base_crane,
+            "section_scale": 1.0, "distance": dr.get("distance"), "omega_factor": dr.get("omega_factor")}
+    flex = sc.get("flexibility", "full")
+    flex_list = [flex] if isinstance(flex, str) else list(flex)
+    sweep = sc.get("sweep")
+    if sweep is not None:
+        _check_keys(sweep, {"parameter", "values"}, "scenario.sweep")
+        par = sweep.get("parameter")
+        if par not in SWEEPABLE:
+            raise GantryError("cannot sweep this parameter", field="scenario.sweep.parameter", value=par,
+                              expected=", ".join(SWEEPABLE))
+        vals = sweep.get("values")
+        if not isinstance(vals, list) or not vals:
+            raise GantryError("sweep values must be a non-empty list", field="scenario.sweep.values", value=vals)
+    else:
+        par, vals = None, [None]
+    specs = []
+    for fl in flex_list:
+        if fl not in FLEXIBILITIES:
+            raise GantryError("unknown flexibility", field="scenario.flexibility", value=fl,
+                              expected=", ".join(FLEXIBILITIES))
+        for v in vals:
+            p = dict(base)
+            flx = fl
+            if par == "flexibility":
+                flx = v
+            elif par is not None:
+                p[par] = v
+            frame = frame_model.frame
+            if p["section_scale"] != 1.0:
+                s = check_positive("section_scale", p["section_scale"])
+                frame = frame.replace(sections=tuple(sec.scaled(s) for sec in frame.sections))
+            crane = CraneParams(**{k: p[k] for k in ("m_T", "m_p", "l_p", "k")},
+                                **{k: base_crane[k] for k in ("g", "c_theta", "c_phi", "c_delta") if k in base_crane})
+            drive = _drive_from(dr, kind, crane, p)
+            kw = dict(common, drive=drive, x0=x0, theta0=math.radians(p["theta0_deg"]),
+                      phi0=math.radians(p["phi0_deg"]), delta0=delta0, flexibility=flx, damping=p["damping"])
+            label = flx if par is None else (f"{par}={v}" if len(flex_list) == 1 else f"{flx}, {par}={v}")
+            specs.append(CraneRunSpec(label, frame, crane, kw))
+    return specs
+
+
+def _drive_from(dr, kind, crane, p):
+    path = "scenario.drive"
+    if kind == "fixed":
+        _check_keys(dr, {"kind"}, path)
+        return FixedTrolley()
+    if kind == "bangbang":
+        _check_keys(dr, {"kind", "force", "t1", "distance", "duration"}, path)
+        if p.get("distance") is not None:
+            return BangBang.for_distance(float(p["distance"]), crane.m_T + crane.m_p,
+                                         _num(dr, "duration", path=path, positive=True))
+        return BangBang(_num(dr, "force", path=path, positive=True), _num(dr, "t1", path=path, positive=True))
+    if kind == "harmonic":
+        _check_keys(dr, {"kind", "force", "omega", "omega_factor", "t_off"}, path)
+        if p.get("omega_factor") is not None:
+            # relative to the payload's natural frequency sqrt(g / l_p) (thesis Sec. 5.6.1.2)
+            omega = float(p["omega_factor"]) * math.sqrt(crane.g / crane.l_p)
+        else:
+            omega = _num(dr, "omega", path=path, positive=True)
+        return Harmonic(_num(dr, "force", path=path, positive=True), omega,
+                        _num(dr, "t_off", math.inf, path=path, positive=True) if "t_off" in dr else math.inf)
+    if kind == "sampled":
+        _check_keys(dr, {"kind", "t", "f"}, path)
+        return SampledForce(tuple(dr.get("t", ())), tuple(dr.get("f", ())))
+    if kind == "prescribed":
+        _check_keys(dr, {"kind", "trajectory"}, path)
+        from .loads import trajectory_from_dict
+
+        return Prescribed(trajectory_from_dict(dr.get("trajectory", {}), field=f"{path}.trajectory"))
+    raise GantryError("unknown drive", field=f"{path}.kind", value=kind,
+                      expected="fixed, bangbang, harmonic, sampled or prescribed")
+
+
+def run_crane_specs(specs, *, progress=None):
+    """Run every :class:`CraneRunSpec`; returns ``{label: CraneRun}`` in order.
+
+    Parameters
+    ----------
+    specs : sequence of CraneRunSpec
+        From :func:`parse_crane_scenario`.
+    progress : bool, optional
+        Progress bars of the individual runs.
+    """
+    out = {}
+    for sp_ in specs:
+        out[sp_.label] = run_crane(sp_.frame, sp_.crane, progress=progress, **sp_.kwargs)
+    return out
+
+
+def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0):
+    """JSON-ready figures of a case I/III run.
+
+    Dominant swing frequencies (sub-bin FFT peak, :func:`gantryctl.analysis.peak_frequency`),
+    maxima of the swing angles and of the c_p displacements, the c_p DAF against the
+    static deflection under the crane at its start, and the largest deviation from a
+    rigid reference run when given.
+
+    Parameters
+    ----------
+    run : CraneRun
+        The run.
+    rigid : CraneRun, optional
+        Rigid-model run on the same time grid, for Delta theta and Delta phi.
+    fmax : float
+        Upper frequency bound of the swing-frequency search [Hz].
+    """
+    from .analysis import peak_frequency
+
+    dt = float(run.time[1] - run.time[0])
+    out = {"flexibility": run.info.get("flexibility"), "t_end": float(run.time[-1]), "dt": dt}
+    for ang in ("theta", "phi"):
+        x = run[ang]
+        if np.ptp(x) > 0:
+            out[f"f_{ang}_hz"] = float(peak_frequency(x, dt, fmax=fmax))
+        out[f"max_abs_{ang}_deg"] = float(np.degrees(np.abs(x).max()))
+        if rigid is not None:
+            n = min(x.size, rigid[ang].size)
+            out[f"max_abs_delta_{ang}_deg"] = float(np.degrees(np.abs(x[:n] - rigid[ang][:n]).max()))
+    if np.ptp(run["delta"]) > 0:
+        out["max_delta_m"] = float(run["delta"].max())
+    stat = run.info.get("static_cp")
+    for i, d in enumerate(("ux", "uy", "uz")):
+        name = f"cp.{d}"
+        if name in run.frame_names:
+            y = run[name]
+            out[f"max_abs_cp_{d}_m"] = float(np.abs(y).max())
+            if stat is not None and abs(stat[i]) > 0:
+                out[f"daf_cp_{d}"] = float(np.abs(y).max() / abs(stat[i]))
+    out["x_T_final_m"] = float(run["x_T"][-1])
+    return out
