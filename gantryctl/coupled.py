@@ -58,6 +58,9 @@ __all__ = [
 #: Coupling schemes: passes of the crane-frame stagger per step.
 COUPLINGS = ("thesis", "corrected", "iterated")
 
+#: Compiled coupling passes, per crane model and moving mass (one process).
+_PASS_CACHE = {}
+
 #: Inner loops use dense inverses up to this many free DOFs (a BLAS matvec beats a
 #: sparse triangular solve on small frames).
 DENSE_MAX = 600
@@ -473,6 +476,19 @@ class CoupledSimulator:
         self._build_step()
 
     def _build_step(self):
+        """Build (or fetch from the process cache) the compiled coupling pass."""
+        cm = self.crane_model
+        key = (cm.field.cache_key, cm.options,
+               self.p_crane.size, self.moving_mass, self.m_move if self.moving_mass == "total" else None,
+               self.compile)
+        hit = _PASS_CACHE.get(key)
+        if hit is None:
+            hit = self._build_pass()
+            _PASS_CACHE[key] = hit
+        self._pass_fn, self._in_sizes, self._out_sizes = hit
+        self._rhs_fn = cm.crane_rhs
+
+    def _build_pass(self):
         """Compile the crane half of one coupling pass into a single native call.
 
         One call does the RK4 crane step over [t, t1] on the element under the trolley
@@ -559,10 +575,7 @@ class CoupledSimulator:
             k0 += i.numel()
         tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
         flat = ca.Function(f"gantry_pass_{tag}_{nxc}", [vin], [ca.densify(fn(*parts))])
-        self._pass_fn = native_vector(flat, enabled=self.compile)
-        self._in_sizes = [i.numel() for i in ins]
-        self._out_sizes = [nxc, nxc, 1, ns, ns * ns, 3]
-        self._rhs_fn = cm.crane_rhs
+        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, ns * ns, 3]
 
     def static_state(self, x_T, xc0, u0=None):
         """Frame deflection under the crane at rest at ``x_T`` (fixed-point passes).
@@ -727,21 +740,27 @@ class CoupledSimulator:
         check_every = 50
         bar = _progress(progress, nst)
         try:
+            loaded = -1  # element whose parameters and Woodbury block sit in the input buffer
             for k in range(1, nst + 1):
                 v_u0[:] = Ustage[k - 1].ravel()  # column-major (3 x 3): stage-major rows
                 v_u1[:] = Uin[k]
                 X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
                 idx = nm.idx[e]
-                pf = sup.params(e)
+                if loaded != e:
+                    pf = sup.params(e)
+                    v_pf0[:] = pf
+                    v_pf1[:] = pf
+                    v_Ge[:] = Gm[e].ravel()
+                    loaded = e
                 v_xc[:] = xc
-                v_pf0[:] = pf
-                b0 = F_base + S @ (Hm @ X[:3]).ravel()  # constant-matrix part of the effective load
+                # the constant-matrix part of the effective load and its solution, once a
+                # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
+                y0 = solve(F_base + S @ (Hm @ X[:3]).ravel())
+                r_a = -a0c * X[0] - a2 * X[1] - a3 * X[2]
                 xc_prev = None
                 for it in range(max_it):
                     np.dot(X[:, idx].T, P.T, out=Gt)
                     v_G[:] = Gt.ravel()
-                    v_pf1[:] = pf
-                    v_Ge[:] = Gm[e].ravel()
                     o = fn(vin)
                     e1 = e
                     if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
@@ -768,26 +787,29 @@ class CoupledSimulator:
                         v_Ge[:] = Gm[e1].ravel()
                         v_tail[0] = dt - tau
                         o = fn(vin)
+                        # restore the buffer for a further pass, which starts again on e
                         v_tail[0] = dt
                         v_xc[:] = xc
                         v_pf0[:] = pf
+                        v_pf1[:] = pf
+                        v_Ge[:] = Gm[e].ravel()
                     else:
                         idx1 = idx
                     xc1 = o[oc[0]:oc[1]].copy()
-                    b = b0.copy()
-                    b[idx1] += o[oc[3]:oc[4]]
-                    b[n] = 0.0
-                    y = solve(b)
-                    q1 = y - Z[e1] @ (o[oc[4]:oc[5]].reshape(ns, ns).T @ y[idx1])
-                    a_1 = a0c * (q1 - X[0]) - a2 * X[1] - a3 * X[2]
+                    b_e = o[oc[3]:oc[4]]
+                    W = o[oc[4]:oc[5]].reshape(ns, ns).T
+                    # Woodbury: q1 = y - Z_e W y_e with y = y0 + Z_e b_e, y_e = y0_e + G_e b_e
+                    q1 = y0 + Z[e1] @ (b_e - W @ (y0[idx1] + Gm[e1] @ b_e))
+                    a_1 = a0c * q1 + r_a
                     if not iterated:
                         break
-                    # converged when neither the crane state nor the frame displacement
-                    # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
-                    if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
-                            and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
-                        break
-                    xc_prev, q_prev = xc1, q1
+                    if not fixed:
+                        # converged when neither the crane state nor the frame displacement
+                        # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
+                        if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
+                                and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
+                            break
+                        xc_prev, q_prev = xc1, q1
                     X[3] = a_1
                 else:
                     if not fixed:
