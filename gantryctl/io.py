@@ -33,9 +33,27 @@ def models_dir():
     return Path(__file__).resolve().parent.parent / "models"
 
 
-def shipped_models():
-    """Paths of all shipped model files."""
-    return sorted(models_dir().glob("*.toml"))
+def shipped_models(kind="frame"):
+    """Paths of the shipped model files of one kind.
+
+    Parameters
+    ----------
+    kind : {"frame", "scenario", "all"}
+        Frame models have a ``[frame]`` table, scenarios a ``[scenario]`` table.
+    """
+    files = sorted(models_dir().glob("*.toml"))
+    if kind == "all":
+        return files
+    out = []
+    for f in files:
+        try:
+            data = tomllib.loads(f.read_text())
+        except tomllib.TOMLDecodeError:
+            out.append(f)  # a broken file belongs to every kind: let the loader report it
+            continue
+        if kind in data:
+            out.append(f)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,17 +226,22 @@ def _build_frame(ft, name, mats, secs):
                                 _pick(ft, "top_section", secs, "section"), supports=ft.get("supports", "fixed"))
     elif kind == "gantry":
         kw = {}
-        for key in ("leg_base_z", "leg_top_z", "leg_base_x", "top_mass_per_length"):
+        for key in ("leg_base_z", "leg_top_z", "leg_base_x", "leg_base_y", "plan_brace_x", "top_mass_per_length"):
             if key in ft.data:
                 kw[key] = ft.get(key, kind="number")
-        for key in ("n_top", "n_leg", "n_end", "n_brace"):
+        for key in ("n_top", "n_leg", "n_end", "n_brace", "n_plan"):
             if key in ft.data:
                 kw[key] = _int(ft, key)
         if "brace_heights" in ft.data:
-            kw["brace_heights"] = tuple(float(h) for h in ft.get("brace_heights"))
+            hs = ft.get("brace_heights")
+            if not isinstance(hs, list) or not all(isinstance(h, (int, float)) and not isinstance(h, bool)
+                                                   for h in hs):
+                raise GantryError("must be a list of heights", field="frame.brace_heights", value=hs,
+                                  expected="[h1, h2, ...] in m")
+            kw["brace_heights"] = tuple(float(h) for h in hs)
         if "leg_vecxz" in ft.data:
             kw["leg_vecxz"] = _vec3(ft, "leg_vecxz")
-        for key in ("end_beam_section", "brace_section"):
+        for key in ("end_beam_section", "brace_section", "plan_brace_section"):
             if key in ft.data:
                 kw[key.replace("_section", "")] = _pick(ft, key, secs, "section")
         frame = builders.gantry(name, span=_pos(ft, "span"), height=_pos(ft, "height"),

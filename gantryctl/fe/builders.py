@@ -19,6 +19,11 @@ class FrameBuilder:
     """Incremental node/element collector that merges coincident nodes.
 
     Used by the builders; handy for explicit frames written in code as well.
+
+    Parameters
+    ----------
+    tol : float
+        Distance below which two points are the same node [m].
     """
 
     def __init__(self, tol=1e-9):
@@ -83,7 +88,19 @@ class FrameBuilder:
 
 
 def support_mask(kind, field="supports"):
-    """Restraint mask over (ux, uy, uz, rx, ry, rz) from a kind name or a 6-list of 0/1."""
+    """Restraint mask over (ux, uy, uz, rx, ry, rz) from a kind name or a 6-list of 0/1.
+
+    Parameters
+    ----------
+    kind : str or sequence of 6 int
+        A name from :data:`~gantryctl.params.SUPPORT_KINDS` or six flags (1 = held).
+    field : str
+        Field name for error messages.
+
+    Returns
+    -------
+    ndarray of bool, shape (6,)
+    """
     if isinstance(kind, str):
         if kind not in SUPPORT_KINDS:
             raise GantryError("unknown support kind", field=field, value=kind,
@@ -139,6 +156,8 @@ def portal(name, span, height, n_top, n_leg, material: Material, leg: Section, t
 
     Parameters
     ----------
+    name : str
+        Model name.
     span, height : float
         Top-beam length and leg height [m].
     n_top, n_leg : int
@@ -163,81 +182,156 @@ def portal(name, span, height, n_top, n_leg, material: Material, leg: Section, t
 
 def gantry(name, *, span, height, material: Material, leg: Section, top: Section,
            end_beam: Section | None = None, brace: Section | None = None,
-           leg_base_z=0.0, leg_top_z=0.0, leg_base_x=0.0, brace_heights=(),
-           n_top=12, n_leg=6, n_end=2, n_brace=2, leg_vecxz=(0.0, 0.0, 1.0),
-           top_mass_per_length=0.0, supports="fixed"):
+           plan_brace: Section | None = None,
+           leg_base_z=0.0, leg_top_z=0.0, leg_base_x=0.0, leg_base_y=0.0, brace_heights=(),
+           plan_brace_x=0.0, n_top=12, n_leg=6, n_end=2, n_brace=2, n_plan=2,
+           leg_vecxz=(0.0, 0.0, 1.0), top_mass_per_length=0.0, supports="fixed"):
     """A 3D gantry framework: one top beam on two end frames of two legs each.
 
-    Each end frame stands in the y-z plane at x = 0 and x = span. Its two legs run from
-    feet at (x_end -/+ leg_base_x/2 outward, 0, +/- leg_base_z/2) to heads at
+    Each end frame stands near the plane x = 0 or x = span. Its two legs run from feet
+    at (x_end -/+ leg_base_x/2 outward, leg_base_y, +/- leg_base_z/2) to heads at
     (x_end, height, +/- leg_top_z/2). With ``leg_top_z = 0`` the legs meet at the
     top-beam end (an A-frame); otherwise an end beam joins the leg heads and carries
-    the top beam at its middle. Optional braces join the two legs at given heights.
+    the top beam at its middle. Optional horizontal braces join the two legs of an end
+    frame at given heights, and optional plan braces (horizontal diagonals in the
+    plane y = height) run from each leg head to the top beam at ``plan_brace_x`` from
+    its end, bracing the top beam laterally.
+
+    The top beam is the trolley's runway: ``n_top`` equal elements along +x from
+    (0, height, 0) to (span, height, 0), local y vertical (``vecxz = z``). Multiplying
+    ``n_top`` by k (1x, 4x, 16x) refines only the runway, for convergence studies; the
+    measurement node c_p at x = span/2 and the plan-brace joints stay nodes as long as
+    they fall on the element grid.
 
     Parameters
     ----------
+    name : str
+        Model name.
     span : float
         Top-beam length L_B [m].
     height : float
-        Height of the top beam H_F [m].
+        Height of the top beam H_F above the rail [m].
     material : Material
         Material of all members.
     leg, top : Section
         Leg and top-beam sections (top beam: local y vertical, so ``Iz`` is vertical
         bending and ``Iy`` lateral bending).
-    end_beam, brace : Section, optional
-        Sections of the end beams and braces; default to ``top`` and ``leg``.
+    end_beam, brace, plan_brace : Section, optional
+        Sections of the end beams (default ``top``), of the horizontal leg braces
+        (default ``leg``) and of the plan braces (none if omitted). End beams have
+        local y vertical (``Iz`` bends them vertically).
     leg_base_z, leg_top_z : float
         Lateral distance between the two legs of an end frame at the feet and at the
         heads [m].
     leg_base_x : float
-        Outward splay of the feet along x [m] (0 = plumb legs in the x-y plane).
+        Outward splay of the feet along x [m] (0 = legs in the planes x = 0, x = span).
+    leg_base_y : float
+        Height of the leg clamps above the rail [m]: the top of the sill beams (lower
+        end carriages) and bogies, taken as rigid, on which the legs stand. 0 clamps the
+        legs at the rail, 0 <= leg_base_y < height.
     brace_heights : sequence of float
-        Heights [m] of horizontal braces between the two legs of each end frame.
-    n_top, n_leg, n_end, n_brace : int
-        Elements per member (top beam, each leg, each end-beam half, each brace).
+        Heights [m] of horizontal braces between the two legs of each end frame,
+        leg_base_y < h < height.
+    plan_brace_x : float
+        Distance along the top beam from each of its ends to the joint of the plan
+        braces [m]; must be a multiple of span / n_top. Used only with ``plan_brace``.
+    n_top, n_leg, n_end, n_brace, n_plan : int
+        Elements per member: top beam, each leg (split at brace joints in proportion),
+        each end-beam half, each leg brace, each plan brace. ``n_top`` must be even.
     leg_vecxz : sequence of 3 float
-        Orientation vector of the legs (chooses which leg inertia bends along x).
+        Orientation vector of the legs. The default (global z) puts the legs' local y
+        along x, so the leg section's ``Iz`` bends the legs along x (sway along the top
+        beam) and ``Iy`` along z.
     top_mass_per_length : float
         Non-structural mass on the top beam (rails, walkway, drives) lumped at its
         nodes [kg/m].
     supports : str
         Support kind at the feet.
+
+    Returns
+    -------
+    Frame
+        Node labels: ``cp`` (top-beam centre), ``top_0`` and ``top_L`` (top-beam ends),
+        ``foot_<end>_<side>`` and ``head_<end>_<side>`` with end ``0`` / ``L`` and side
+        ``m`` / ``p`` (z < 0 / z > 0; an A-frame apex is the top-beam end); other nodes
+        ``n<index>``. Element groups: top_beam, leg, end_beam, brace, plan_brace.
     """
     if end_beam is None:
         end_beam = top
     if brace is None:
         brace = leg
+    if int(n_top) != n_top or n_top < 2 or int(n_top) % 2:
+        raise GantryError("the top beam needs an even element count so c_p is a node", field="n_top",
+                          value=n_top, expected="an even integer >= 2")
+    for fld, v in (("leg_base_z", leg_base_z), ("leg_top_z", leg_top_z), ("leg_base_x", leg_base_x),
+                   ("top_mass_per_length", top_mass_per_length), ("plan_brace_x", plan_brace_x)):
+        if not np.isfinite(v) or v < 0:
+            raise GantryError("must be finite and >= 0", field=fld, value=v, expected=">= 0")
+    if not (np.isfinite(leg_base_y) and 0.0 <= leg_base_y < height):
+        raise GantryError("leg clamps must lie between the rail and the top beam", field="leg_base_y",
+                          value=leg_base_y, expected=f"0 <= leg_base_y < {height} m")
+    if leg_top_z == 0 and leg_base_z == 0:
+        raise GantryError("the legs of an end frame coincide: spread them at the feet or at the heads",
+                          field="leg_base_z", value=0.0, expected="leg_base_z > 0 or leg_top_z > 0")
+    heights = sorted(float(h) for h in brace_heights)
+    for h in heights:
+        if not leg_base_y < h < height:
+            raise GantryError("brace height must lie between the feet and the heads",
+                              field="brace_heights", value=h, expected=f"{leg_base_y} < h < {height} m")
+    dx = span / int(n_top)
+    k_plan = None
+    if plan_brace is not None:
+        if leg_top_z == 0:
+            raise GantryError("plan braces need leg heads off the top beam (an A-frame apex is on it)",
+                              field="leg_top_z", value=leg_top_z, expected="> 0 m with plan_brace")
+        k = plan_brace_x / dx
+        if not (0 < plan_brace_x < 0.5 * span) or abs(k - round(k)) > 1e-9 * max(k, 1.0):
+            raise GantryError("plan braces must meet the top beam at one of its nodes, between an end and c_p",
+                              field="plan_brace_x", value=plan_brace_x,
+                              expected=f"a multiple of span/n_top = {dx:g} m in (0, {0.5 * span:g}) m")
+        k_plan = int(round(k))
     fb = FrameBuilder()
     feet = []
-    for xe, out in ((0.0, -1.0), (span, 1.0)):
+    # the runway first, so its elements are 0..n_top-1 and its node labels are stable
+    tb = fb.member((0.0, height, 0.0), (span, height, 0.0), n_top, material, top, (0.0, 0.0, 1.0), "top_beam")
+    fb.labels[fb.el[tb[0]][0]] = "top_0"
+    fb.labels[fb.el[tb[-1]][1]] = "top_L"
+    span_h = height - leg_base_y
+    for xe, out, tag in ((0.0, -1.0, "0"), (span, 1.0, "L")):
         heads = []
         legs = []
-        for side in (-1.0, 1.0):
-            foot = (xe + out * 0.5 * leg_base_x, 0.0, side * 0.5 * leg_base_z)
-            head = (xe, height, side * 0.5 * leg_top_z)
-            legs.append((np.array(foot), np.array(head)))
-            fb.member(foot, head, n_leg, material, leg, leg_vecxz, "leg")
-            feet.append(fb.node(foot))
+        for side, st in ((-1.0, "m"), (1.0, "p")):
+            foot = np.array((xe + out * 0.5 * leg_base_x, leg_base_y, side * 0.5 * leg_base_z))
+            head = np.array((xe, height, side * 0.5 * leg_top_z))
+            legs.append((foot, head))
+            # split the leg at the brace joints so the braces end on leg nodes
+            fr_pts = [0.0] + [(h - leg_base_y) / span_h for h in heights] + [1.0]
+            for a, b in zip(fr_pts[:-1], fr_pts[1:]):
+                n = max(1, int(round(n_leg * (b - a))))
+                fb.member(foot + (head - foot) * a, foot + (head - foot) * b, n, material, leg, leg_vecxz, "leg")
+            fi = fb.node(foot)
+            feet.append(fi)
+            fb.labels[fi] = f"foot_{tag}_{st}"
+            hi = fb.node(head)
+            if leg_top_z > 0:
+                fb.labels[hi] = f"head_{tag}_{st}"
             heads.append(head)
         if leg_top_z > 0:
             mid = (xe, height, 0.0)
             fb.member(heads[0], mid, n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
             fb.member(mid, heads[1], n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
-        for h in brace_heights:
-            if not 0.0 < h < height:
-                raise GantryError("brace height must lie between the feet and the heads",
-                                  field="brace_heights", value=h, expected=f"0 < h < {height} m")
-            pts = [f + (hd - f) * (h / height) for f, hd in legs]
+        for h in heights:
+            pts = [f + (hd - f) * ((h - leg_base_y) / span_h) for f, hd in legs]
             fb.member(pts[0], pts[1], n_brace, material, brace, (1.0, 0.0, 0.0), "brace")
-    tb = fb.member((0.0, height, 0.0), (span, height, 0.0), n_top, material, top, (0.0, 0.0, 1.0), "top_beam")
+        if k_plan is not None:
+            xj = k_plan * dx if out < 0 else span - k_plan * dx
+            joint = (xj, height, 0.0)
+            for head in heads:
+                fb.member(head, joint, n_plan, material, plan_brace, (0.0, 1.0, 0.0), "plan_brace")
     cp = _centre_node(fb, tb, span)
     fb.labels[cp] = "cp"
     pm = None
     if top_mass_per_length:
-        if top_mass_per_length < 0:
-            raise GantryError("non-structural mass must be >= 0", field="top_mass_per_length",
-                              value=top_mass_per_length, expected=">= 0 kg/m")
         pm = np.zeros(len(fb.xyz))
         for e in tb:
             i, j = fb.el[e]
