@@ -395,7 +395,7 @@ def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, 
     # inputs at the RK4 stage times (held over the step for piecewise-constant drives)
     Uh = np.array([inputs(t) for t in np.arange(2 * nst + 1) * (0.5 * dt)], dtype=float)
     if drive.piecewise_constant:
-        Ust = np.repeat(Uh[0:-1:2], 3, axis=1)
+        Ust = np.tile(Uh[0:-1:2], (1, 3))
     else:
         Ust = np.hstack([Uh[0:-1:2], Uh[1::2], Uh[2::2]])
     X = _rigid_simulate(cm, xc0, Ust.T, cm.pack_params(crane), dt)

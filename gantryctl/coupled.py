@@ -225,7 +225,9 @@ class MovingNewmark:
         # padded operators for the coupled loop: vectors carry a dummy slot n (always 0)
         # that restrained support DOFs map to, so gathers and scatters need no masks
         pad = lambda X: sp.csr_matrix((X.tocoo().data, (X.tocoo().row, X.tocoo().col)), shape=(n + 1, n + 1))
-        self.S = sp.hstack([pad(self.M), pad(self.C)]).tocsr()
+        # [M C] acting on the stacked (hm, hc); just M when there is no damping
+        self.undamped = self.C.nnz == 0 or not np.any(self.C.data)
+        self.S = pad(self.M) if self.undamped else sp.hstack([pad(self.M), pad(self.C)]).tocsr()
         if n <= DENSE_MAX:
             Ap = np.zeros((n + 1, n + 1))
             Ap[:n, :n] = self._Ainv
@@ -755,7 +757,7 @@ class CoupledSimulator:
                 v_xc[:] = xc
                 # the constant-matrix part of the effective load and its solution, once a
                 # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
-                y0 = solve(F_base + S @ (Hm @ X[:3]).ravel())
+                y0 = solve(F_base + S @ (Hm @ X[:3]).ravel()[:S.shape[1]])
                 r_a = -a0c * X[0] - a2 * X[1] - a3 * X[2]
                 xc_prev = None
                 for it in range(max_it):
