@@ -296,3 +296,21 @@ def test_bad_input_is_reported_with_field_and_limit(fem):
         run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0)
     with pytest.raises(SimulationError, match=r"left the top beam at t = "):
         run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0, flexibility="rigid")
+
+
+@pytest.mark.parametrize("flexibility", ["rigid", "cable"])
+def test_bang_bang_moves_the_centre_of_mass_exactly_the_design_distance(flexibility):
+    # on a rigid frame only the drive acts along x: the pulse F, -F over 2 t1 takes the
+    # trolley-payload centre of mass exactly d = F t1^2 / M and leaves it at rest,
+    # whatever the swing does
+    fr = load_model("thesis_frame").frame
+    d, T = 6.0, 13.0
+    drive = BangBang.for_distance(d, THESIS_CRANE.m_T + THESIS_CRANE.m_p, T)
+    r = run_crane(fr, THESIS_CRANE, drive=drive, x0=2.0, t_end=16.0, dt=0.005, flexibility=flexibility)
+    rho = THESIS_CRANE.l_p + r["delta"]
+    xp = r["x_T"] + rho * np.sin(r["theta"]) * np.cos(r["phi"])
+    mt, mp = THESIS_CRANE.m_T, THESIS_CRANE.m_p
+    xcm = (mt * r["x_T"] + mp * xp) / (mt + mp)
+    after = r.time >= T
+    assert np.abs(xcm[after] - (2.0 + d)).max() < 1e-9 * d
+    assert np.degrees(np.abs(r["theta"][after]).max()) > 0.5  # the payload still swings
