@@ -1,0 +1,684 @@
+"""Time simulation of the load cases; the result object :class:`SimResult`.
+
+Case II (thesis Sec. 4.4 and 5.5): a trolley with a stationary payload crosses the top
+beam along a prescribed trajectory, either as a **moving force** (its weight, no inertia)
+or as a **moving mass** (the moving finite element of Sec. 2.3.2, derived in
+:mod:`gantryctl.loads`). The frame is integrated by Newmark-beta with the constant part
+factored once and the moving element applied as a low-rank update
+(:mod:`gantryctl.newmark`).
+
+The case-II code is kept in its own functions (``_case2_*`` and
+:func:`simulate_moving_load`); cases I and III (the crane) add theirs next to it and
+reuse :class:`SimResult`, whose ``series`` dict takes any further named histories.
+Scenario files (``models/case2_*.toml``) are read by :func:`load_scenario` and run by
+:func:`run_scenario`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .errors import GantryError, check_positive
+from .fe.assemble import FEModel, assemble
+from .io import Model, load_model, models_dir
+from .loads import (STANDARD_GRAVITY, TopBeam, Trajectory, moving_mass_factors,
+                    trajectory_from_dict, weight_force)
+from .newmark import MovingChunk, NewmarkConstants, NewmarkSolver, rayleigh_damping
+from .params import DOF_NAMES, Frame
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "SimResult",
+    "simulate_moving_load",
+    "Case2Spec",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "run_scenario",
+    "save_results",
+]
+
+_XYZ = ("x", "y", "z")
+
+
+# --------------------------------------------------------------------------------------
+# result
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """Histories of one simulation, as preallocated arrays with labels.
+
+    Attributes
+    ----------
+    case : str
+        Load case: ``"II-force"`` or ``"II-mass"`` (cases I and III add their own).
+    label : str
+        Name of the run within its scenario.
+    time : ndarray, shape (nt,)
+        Time levels [s].
+    x_T : ndarray, shape (nt,)
+        Trolley position along the top beam [m].
+    cp : ndarray, shape (nt, 3)
+        Displacement of the top-beam centre c_p in global x, y, z [m].
+    cp_static : ndarray, shape (nt, 3)
+        Static displacement of c_p for the same load at the same place [m].
+    node_labels : tuple of str
+        Further output nodes.
+    nodes : ndarray, shape (nt, n_nodes, 3)
+        Their displacements in x, y, z [m].
+    nodes_static : ndarray, shape (nt, n_nodes, 3)
+        Their static displacements [m].
+    series : dict of str -> ndarray
+        Further named histories over ``time`` (``x_T_dot`` [m/s], ``x_T_ddot`` [m/s^2],
+        ``element`` (top-beam element index under the load), ...).
+    meta : dict
+        JSON-ready description of the run (frame, load, dt, damping, method, timing).
+    states : ndarray, shape (nt, n_free), optional
+        Every free-DOF displacement vector, when asked for.
+    """
+
+    case: str
+    label: str
+    time: np.ndarray
+    x_T: np.ndarray
+    cp: np.ndarray
+    cp_static: np.ndarray
+    node_labels: tuple = ()
+    nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    nodes_static: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    series: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    states: np.ndarray | None = None
+
+    @property
+    def n_times(self):
+        """Number of time levels."""
+        return self.time.size
+
+    def columns(self):
+        """All histories as an ordered dict of 1-D arrays named for a table."""
+        cols = {"time": self.time, "x_T": self.x_T}
+        for i, d in enumerate(_XYZ):
+            cols[f"cp_{d}"] = self.cp[:, i]
+        for i, d in enumerate(_XYZ):
+            cols[f"cp_static_{d}"] = self.cp_static[:, i]
+        for j, lab in enumerate(self.node_labels):
+            for i, d in enumerate(_XYZ):
+                cols[f"{lab}_{d}"] = self.nodes[:, j, i]
+                cols[f"{lab}_static_{d}"] = self.nodes_static[:, j, i]
+        for k, v in self.series.items():
+            cols[k] = np.asarray(v)
+        return cols
+
+    def to_pandas(self):
+        """The histories as a :class:`pandas.DataFrame` indexed by time [s]."""
+        import pandas as pd
+
+        cols = self.columns()
+        t = cols.pop("time")
+        return pd.DataFrame(cols, index=pd.Index(t, name="time"))
+
+    def to_arrays(self, prefix=""):
+        """Flat dict of arrays for :func:`numpy.savez` (metadata as a JSON string)."""
+        arr = {f"{prefix}time": self.time, f"{prefix}x_T": self.x_T, f"{prefix}cp": self.cp,
+               f"{prefix}cp_static": self.cp_static, f"{prefix}nodes": self.nodes,
+               f"{prefix}nodes_static": self.nodes_static,
+               f"{prefix}node_labels": np.array(self.node_labels, dtype=str)}
+        for k, v in self.series.items():
+            arr[f"{prefix}series.{k}"] = np.asarray(v)
+        if self.states is not None:
+            arr[f"{prefix}states"] = self.states
+        arr[f"{prefix}meta"] = np.array(json.dumps({"case": self.case, "label": self.label, **self.meta}))
+        return arr
+
+    def save(self, path):
+        """Write to ``path`` (``.npz``, no pickle). Read back with :meth:`load`."""
+        p = Path(path)
+        if p.suffix != ".npz":
+            raise GantryError("results are saved as .npz", field="path", value=str(path), expected="a .npz file name")
+        np.savez(p, **self.to_arrays())
+        return p
+
+    @classmethod
+    def load(cls, path, prefix=""):
+        """Read a result written by :meth:`save` (or one run of :func:`save_results`)."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z[f"{prefix}meta"]))
+            series = {k[len(prefix) + 7:]: z[k] for k in z.files if k.startswith(f"{prefix}series.")}
+            states = z[f"{prefix}states"] if f"{prefix}states" in z.files else None
+            case, label = meta.pop("case"), meta.pop("label")
+            return cls(case=case, label=label, time=z[f"{prefix}time"], x_T=z[f"{prefix}x_T"],
+                       cp=z[f"{prefix}cp"], cp_static=z[f"{prefix}cp_static"],
+                       node_labels=tuple(str(s) for s in z[f"{prefix}node_labels"]), nodes=z[f"{prefix}nodes"],
+                       nodes_static=z[f"{prefix}nodes_static"], series=series, meta=meta, states=states)
+
+
+def save_results(path, results):
+    """Save several results in one ``.npz`` (keys ``label/...``, read back with
+    ``SimResult.load(path, prefix="label/")``).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file, ending in ``.npz``.
+    results : dict of str -> SimResult
+        The runs, by label.
+
+    Returns
+    -------
+    Path
+    """
+    p = Path(path)
+    if p.suffix != ".npz":
+        raise GantryError("results are saved as .npz", field="out", value=str(path), expected="a .npz file name")
+    arrays = {"labels": np.array(list(results), dtype=str)}
+    for lab, res in results.items():
+        arrays.update(res.to_arrays(prefix=f"{lab}/"))
+    np.savez(p, **arrays)
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# case II: moving force / moving mass
+# --------------------------------------------------------------------------------------
+def _frame_of(frame_or_model):
+    if isinstance(frame_or_model, Model):
+        return frame_or_model.frame
+    if isinstance(frame_or_model, Frame):
+        return frame_or_model
+    if isinstance(frame_or_model, FEModel):
+        return frame_or_model.frame
+    if isinstance(frame_or_model, (str, Path)):
+        return load_model(frame_or_model).frame
+    raise GantryError("need a frame", field="frame", value=type(frame_or_model).__name__,
+                      expected="a Frame, a Model, an FEModel or a model file name")
+
+
+def _case2_load(mass, force, g):
+    """Validate the load: returns (kind, mass or None, static force [N] (3,))."""
+    if (mass is None) == (force is None):
+        raise GantryError("give exactly one of mass (moving mass) or force (moving force)", field="load",
+                          value={"mass": mass, "force": force}, expected="mass=... [kg] or force=[Fx, Fy, Fz] [N]")
+    if mass is not None:
+        m = check_positive("mass", mass, unit="kg")
+        return "mass", m, weight_force(m, g)
+    P = np.asarray(force, dtype=float)
+    if P.shape != (3,) or not np.all(np.isfinite(P)):
+        raise GantryError("force must be 3 finite components", field="force", value=np.asarray(force).tolist(),
+                          expected="[Fx, Fy, Fz] in N (global axes, gravity is -y)")
+    return "force", None, P
+
+
+def _case2_outputs(model: FEModel, nodes):
+    """Output DOFs: c_p x, y, z, then 3 translations per requested node (free indices)."""
+    fr = model.frame
+    labels = tuple(str(n) for n in nodes)
+    idx = [fr.cp_node] + [fr.node_index(lab) for lab in labels]
+    gdofs = np.array([6 * i + d for i in idx for d in range(3)])
+    return labels, model.free_index(gdofs)
+
+
+def _case2_moving_dofs(model: FEModel, top: TopBeam):
+    return model.free_index(model.element_dofs[top.elements])
+
+
+def _case2_schedule(top: TopBeam, trajectory: Trajectory, dt, t0, kind, mass, P_static, g):
+    """``schedule(k0, k1)`` for the Newmark solver: loads and blocks at levels k0..k1-1."""
+    e_y = np.array([0.0, 1.0, 0.0])
+
+    def schedule(k0, k1):
+        t = t0 + dt * np.arange(k0, k1)
+        x, xd, xdd = trajectory(t)
+        k, Ng, dNg, ddNg = top.shape_functions(x, t)
+        if kind == "force":
+            f = np.einsum("nij,i->nj", Ng, P_static)
+            return MovingChunk(elem=k, f=f)
+        # external load of the moving mass: weight and the trolley's own acceleration
+        # along the beam (Eq. 57a): P = -m g e_y - m x_ddot e
+        P = -mass * g * e_y[None, :] - mass * xdd[:, None] * top.direction[None, :]
+        f = np.einsum("nij,ni->nj", Ng, P)
+        U, Vm, Vc, Vk = moving_mass_factors(Ng, dNg, ddNg, mass, xd, xdd)
+        return MovingChunk(elem=k, f=f, U=U, Vm=Vm, Vc=Vc, Vk=Vk)
+
+    return schedule
+
+
+def _case2_static(model: FEModel, top: TopBeam, lu, x, t, P, out_free, chunk=4096):
+    """Static displacement at the output DOFs for the force ``P`` at each position."""
+    n = model.n_free
+    nout = out_free.size
+    E = np.zeros((n, nout))
+    ok = out_free >= 0
+    E[out_free[ok], np.flatnonzero(ok)] = 1.0
+    Gs = np.zeros((n + 1, nout))
+    Gs[:n] = lu.solve(E)  # K symmetric: columns are the influence rows of the outputs
+    md = _case2_moving_dofs(model, top)
+    gidx = np.where(md >= 0, md, n)
+    res = np.empty((x.size, nout))
+    for s in range(0, x.size, chunk):
+        k, Ng, _, _ = top.shape_functions(x[s:s + chunk], t[s:s + chunk])
+        f = np.einsum("nij,i->nj", Ng, P)
+        res[s:s + chunk] = np.einsum("nj,njo->no", f, Gs[gidx[k]])
+    return res
+
+
+def _progress_bar(progress, n_steps, n_free, label):
+    """A tqdm updater, or None. ``progress=None`` shows it only for long runs on a TTY."""
+    if progress is False:
+        return None, None
+    long_run = n_steps * max(n_free, 1) > 2.0e7
+    if progress is None and not long_run:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=n_steps, unit="step", desc=label or "simulate", disable=None if progress is None else False,
+               file=sys.stderr, leave=False)
+    state = {"done": 0}
+
+    def update(k):
+        bar.update(k - state["done"])
+        state["done"] = k
+
+    return update, bar
+
+
+def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, force=None, dt, t_end=None,
+                         damping=0.0, rayleigh=None, method="woodbury", beta=0.25, gamma=0.5, nodes=(),
+                         g=STANDARD_GRAVITY, initial="rest", solver="auto", progress=None, store_states=False,
+                         label=""):
+    """Load case II: a moving force or a moving mass crossing the top beam.
+
+    Parameters
+    ----------
+    frame_or_model : Frame, Model, FEModel or str
+        The frame (a model file name is loaded).
+    trajectory : Trajectory
+        Trolley motion ``x_T(t)`` along the top beam [m] from its left end.
+    mass : float, optional
+        Moving mass [kg] (moving finite element, inertia included).
+    force : array_like, shape (3,), optional
+        Moving force [N] in global x, y, z (no inertia; the thesis' moving force is the
+        weight ``[0, -m g, 0]``, see :func:`gantryctl.loads.weight_force`).
+    dt : float
+        Time step [s].
+    t_end : float, optional
+        End time [s] (>= dt); by default the time the trolley reaches the far beam end
+        (constant-velocity trajectories only).
+    damping : float
+        Rayleigh damping ratio [-] at the frame's two lowest modes (0: undamped).
+    rayleigh : (float, float), optional
+        Explicit Rayleigh coefficients ``(alpha [1/s], beta [s])``, overriding ``damping``.
+    method : {"woodbury", "refactor"}
+        Low-rank update of the once-factored matrix (fast), or assemble and factor every
+        step (reference). Identical for a moving force up to round-off.
+    beta, gamma : float
+        Newmark parameters [-].
+    nodes : sequence of str
+        Labels of further nodes to record (x, y, z translations).
+    g : float
+        Gravitational acceleration [m/s^2] (acts along -y).
+    initial : {"rest", "static"}
+        Start undeformed at rest, or at rest in the static deflection under the load at
+        ``x_T(0)``; the initial acceleration follows from equilibrium (Eq. 61).
+    solver : {"auto", "dense", "splu"}
+        Factorization of the constant effective matrix (see :class:`NewmarkSolver`).
+    progress : bool, optional
+        Show a tqdm progress bar; by default only for long runs.
+    store_states : bool
+        Keep every free-DOF displacement vector in ``result.states``.
+    label : str
+        Name of the run.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    GantryError
+        Bad input: naming the field (trajectory leaving the beam: where and when).
+    SimulationError
+        A non-finite state, naming the time and the DOFs.
+    """
+    frame = _frame_of(frame_or_model)
+    if not isinstance(trajectory, Trajectory):
+        raise GantryError("need a trajectory", field="trajectory", value=type(trajectory).__name__,
+                          expected="ConstantVelocity, Trapezoidal or Sampled")
+    g = check_positive("g", g, unit="m/s^2")
+    kind, m, P = _case2_load(mass, force, g)
+    dt = check_positive("dt", dt, unit="s")
+    model = frame_or_model if isinstance(frame_or_model, FEModel) else assemble(frame)
+    top = TopBeam(frame, model.R)
+    if t_end is None:
+        te = trajectory.exit_time(top.length)
+        if te is None:
+            raise GantryError("t_end is needed for this trajectory", field="t_end",
+                              expected="an end time [s] (only constant-velocity runs default to the beam exit)")
+        t_end = te
+    try:
+        t_end = float(t_end)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field="t_end", value=t_end, expected=f">= dt = {dt:g} s") from None
+    if not math.isfinite(t_end) or t_end < dt * (1.0 - 1e-12):
+        raise GantryError("end time must be finite and at least one step", field="t_end", value=t_end,
+                          expected=f">= dt = {dt:g} s")
+    if method not in ("woodbury", "refactor"):
+        raise GantryError("unknown integration method", field="method", value=method, expected="woodbury or refactor")
+    if initial not in ("rest", "static"):
+        raise GantryError("unknown initial condition", field="initial", value=initial, expected="rest or static")
+    ns = int(math.floor(t_end / dt + 1e-9))
+    t = dt * np.arange(ns + 1)
+    # the whole trajectory is checked before integrating: fail early, say where and when
+    x, xd, xdd = trajectory(t)
+    for name, arr in (("x_T", x), ("x_T_dot", xd), ("x_T_ddot", xdd)):
+        if not np.all(np.isfinite(arr)):
+            i = int(np.argmax(~np.isfinite(arr)))
+            raise GantryError(f"trajectory gives a non-finite {name} at t = {t[i]:.6g} s", field="trajectory",
+                              value=float(arr[i]), expected="finite values")
+    kel, _ = top.locate(x, t)
+    # damping
+    if rayleigh is not None:
+        try:
+            alpha, bcoef = (float(v) for v in rayleigh)
+        except (TypeError, ValueError):
+            raise GantryError("Rayleigh coefficients are two numbers", field="rayleigh", value=rayleigh,
+                              expected="(alpha [1/s], beta [s])") from None
+        if not (math.isfinite(alpha) and math.isfinite(bcoef)) or alpha < 0 or bcoef < 0:
+            raise GantryError("Rayleigh coefficients must be finite and >= 0", field="rayleigh",
+                              value=rayleigh, expected="(alpha >= 0 [1/s], beta >= 0 [s])")
+        omegas, zeta = (), None
+    else:
+        alpha, bcoef, omegas = rayleigh_damping(model, damping)
+        zeta = float(damping)
+    consts = NewmarkConstants(dt, beta, gamma)
+    M, K = model.Mff, model.Kff
+    C = alpha * M + bcoef * K
+    names = [f"{frame.node_labels[d // 6]} {DOF_NAMES[d % 6]}" for d in model.free]
+    t_wall = _time.perf_counter()
+    nsolver = NewmarkSolver(M, C, K, consts, _case2_moving_dofs(model, top), solver=solver, dof_names=names)
+    labels, out_free = _case2_outputs(model, nodes)
+    lu_K = spla.splu(K.tocsc())
+    q0 = None
+    if initial == "static":
+        q0 = _static_vector(model, top, lu_K, x[0], t[0], P)
+    schedule = _case2_schedule(top, trajectory, dt, 0.0, kind, m, P, g)
+    update, bar = _progress_bar(progress, ns, model.n_free, label)
+    try:
+        run = nsolver.run(ns, schedule, q0=q0, out_dofs=out_free, method=method, progress=update,
+                          store_states=store_states)
+    finally:
+        if bar is not None:
+            bar.close()
+    seconds = _time.perf_counter() - t_wall
+    static = _case2_static(model, top, lu_K, x, t, P, out_free)
+    k = len(labels)
+    out = run.out.reshape(ns + 1, k + 1, 3)
+    st = static.reshape(ns + 1, k + 1, 3)
+    meta = {
+        "frame": frame.name, "n_free": int(model.n_free), "load": kind, "mass": m,
+        "force": P.tolist() if kind == "force" else None, "static_force": P.tolist(), "g": g,
+        "trajectory": trajectory.to_dict(), "dt": dt, "t_end": float(t[-1]), "n_steps": ns,
+        "beta": consts.beta, "gamma": consts.gamma, "damping_ratio": zeta, "rayleigh_alpha": alpha,
+        "rayleigh_beta": bcoef, "rayleigh_omegas": list(omegas), "method": method, "solver": nsolver.solver,
+        "initial": initial, "seconds": seconds, "cp_node": frame.node_labels[frame.cp_node],
+    }
+    return SimResult(case=f"II-{kind}", label=label or kind, time=t, x_T=x, cp=out[:, 0].copy(),
+                     cp_static=st[:, 0].copy(), node_labels=labels, nodes=out[:, 1:].copy(),
+                     nodes_static=st[:, 1:].copy(),
+                     series={"x_T_dot": xd, "x_T_ddot": xdd, "element": kel.astype(np.int32)}, meta=meta,
+                     states=run.states)
+
+
+def _static_vector(model, top, lu_K, x0, t0, P):
+    k, Ng, _, _ = top.shape_functions(np.array([x0]), np.array([t0]))
+    f = Ng[0].T @ P
+    F = np.zeros(model.n_dofs)
+    F[model.element_dofs[top.elements[k[0]]]] += f
+    return lu_K.solve(F[model.free])
+
+
+# --------------------------------------------------------------------------------------
+# scenarios
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Case2Spec:
+    """One run of a case-II scenario.
+
+    Attributes
+    ----------
+    label : str
+        Name of the run.
+    load : str
+        ``"force"`` or ``"mass"``.
+    mass : float
+        Trolley mass [kg] (the force model uses its weight unless ``force`` is given).
+    force : tuple of float or None
+        Explicit moving force [N] (global x, y, z).
+    trajectory : Trajectory
+        Trolley motion.
+    """
+
+    label: str
+    load: str
+    mass: float
+    force: tuple | None
+    trajectory: Trajectory
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A case-II scenario file: a frame reference and the runs to do on it.
+
+    Attributes
+    ----------
+    name, description, source : str
+        From the file.
+    frame_model : Model
+        The referenced frame model.
+    runs : tuple of Case2Spec
+        Every combination of load model, mass and trajectory.
+    dt : float
+        Time step [s].
+    t_end : float or None
+        End time [s] (None: the beam exit of a constant-velocity run).
+    damping : float
+        Rayleigh damping ratio [-].
+    settings : dict
+        method, beta, gamma, nodes, g, initial, solver.
+    """
+
+    name: str
+    description: str
+    source: str
+    frame_model: Model
+    runs: tuple
+    dt: float
+    t_end: float | None
+    damping: float
+    settings: dict
+
+
+_SCENARIO_KEYS = {"name", "description", "case", "frame", "loads", "mass", "force", "dt", "t_end", "damping",
+                  "method", "beta", "gamma", "nodes", "g", "initial", "solver", "trajectory", "trajectories",
+                  "notes"}
+
+
+def _read_toml(path):
+    # io.load_model reads frame models only (io.shipped_models(kind="scenario") lists
+    # these files); a scenario is parsed here and its frame reference goes through io.
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        cand = models_dir() / f"{p.name}.toml"
+        if cand.exists():
+            p = cand
+    if not p.exists():
+        shipped = sorted(q.stem for q in models_dir().glob("case*.toml"))
+        raise GantryError("scenario file not found", field="scenario", value=str(path),
+                          expected="an existing .toml file or a shipped scenario: " + ", ".join(shipped))
+    try:
+        return tomllib.loads(p.read_text()), p
+    except tomllib.TOMLDecodeError as exc:
+        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+
+
+def load_scenario(path) -> Scenario:
+    """Read a case-II scenario file (``[scenario]`` with ``frame = "<model>"``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, or the name of a shipped scenario (``"case2_beam"``).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    GantryError
+        Naming the file and the field.
+    """
+    data, p = _read_toml(path)
+    try:
+        return parse_scenario(data, source=str(p), base=p.parent)
+    except GantryError as exc:
+        raise exc.with_source(str(p)) from None
+
+
+def parse_scenario(data, source="<dict>", base=None) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML (see :func:`load_scenario`).
+
+    Parameters
+    ----------
+    data : dict
+        Parsed file with a ``[scenario]`` table.
+    source : str
+        Where it came from, for messages.
+    base : str or Path, optional
+        Folder against which a relative ``frame`` reference is resolved first.
+
+    Returns
+    -------
+    Scenario
+    """
+    if "scenario" not in data:
+        raise GantryError("missing [scenario] table", field="scenario", expected="a [scenario] table")
+    s = data["scenario"]
+    unknown = sorted(set(s) - _SCENARIO_KEYS)
+    if unknown:
+        raise GantryError("unknown key(s): " + ", ".join(unknown), field=f"scenario.{unknown[0]}", value=unknown[0],
+                          expected="one of " + ", ".join(sorted(_SCENARIO_KEYS)))
+    case = s.get("case", "II")
+    if case != "II":
+        raise GantryError("only load case II scenarios are handled here", field="scenario.case", value=case,
+                          expected="II")
+    name = s.get("name") or Path(source).stem
+    ref = s.get("frame")
+    if not isinstance(ref, str):
+        raise GantryError("the scenario must name its frame model", field="scenario.frame", value=ref,
+                          expected='a model file or shipped model name, e.g. "thesis_frame"')
+    cand = Path(ref)
+    if base is not None and not cand.is_absolute():
+        for q in (Path(base) / ref, Path(base) / f"{ref}.toml"):
+            if q.exists():
+                cand = q
+                break
+    frame_model = load_model(cand)
+    loads = s.get("loads", ["mass"])
+    loads = [loads] if isinstance(loads, str) else list(loads)
+    for ld in loads:
+        if ld not in ("force", "mass"):
+            raise GantryError("unknown load model", field="scenario.loads", value=ld, expected='"force" or "mass"')
+    masses = s.get("mass")
+    if masses is None:
+        raise GantryError("missing required key", field="scenario.mass", expected="trolley mass [kg] (or a list)")
+    masses = list(masses) if isinstance(masses, list) else [masses]
+    for mv in masses:
+        check_positive("scenario.mass", mv, unit="kg")
+    force = s.get("force")
+    if force is not None:
+        fa = np.asarray(force, dtype=float)
+        if fa.shape != (3,) or not np.all(np.isfinite(fa)):
+            raise GantryError("force must be 3 finite components", field="scenario.force", value=force,
+                              expected="[Fx, Fy, Fz] in N")
+        force = tuple(float(v) for v in fa)
+    if ("trajectory" in s) == ("trajectories" in s):
+        raise GantryError("give [scenario.trajectory] or [[scenario.trajectories]]", field="scenario.trajectory",
+                          expected="exactly one of the two")
+    if "trajectory" in s:
+        trajs = [(s["trajectory"].get("label", ""), trajectory_from_dict(s["trajectory"], field="scenario.trajectory"))]
+    else:
+        trajs = []
+        for i, td in enumerate(s["trajectories"]):
+            trajs.append((str(td.get("label", f"T{i + 1}")),
+                          trajectory_from_dict(td, field=f"scenario.trajectories[{i}]")))
+    dt = check_positive("scenario.dt", s.get("dt"), unit="s")
+    t_end = s.get("t_end")
+    if t_end is not None:
+        t_end = check_positive("scenario.t_end", t_end, unit="s")
+        if t_end < dt:
+            raise GantryError("end time shorter than one step", field="scenario.t_end", value=t_end,
+                              expected=f">= dt = {dt:g} s")
+    damping = float(s.get("damping", 0.0))
+    runs = []
+    for ld in loads:
+        for mv in masses:
+            for tl, tr in trajs:
+                parts = [ld] + ([f"{mv:g}kg"] if len(masses) > 1 else []) + ([tl] if len(trajs) > 1 and tl else [])
+                runs.append(Case2Spec("/".join(parts), ld, float(mv), force if ld == "force" else None, tr))
+    settings = {k: s[k] for k in ("method", "beta", "gamma", "g", "initial", "solver") if k in s}
+    settings["nodes"] = tuple(s.get("nodes", ()))
+    for lab in settings["nodes"]:
+        frame_model.frame.node_index(lab)
+    return Scenario(name=name, description=s.get("description", ""), source=source, frame_model=frame_model,
+                    runs=tuple(runs), dt=dt, t_end=t_end, damping=damping, settings=settings)
+
+
+def run_scenario(scenario, *, progress=None, dt=None, t_end=None, only=None):
+    """Run every case of a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario or str or Path
+        A loaded scenario or a scenario file / shipped name.
+    progress : bool, optional
+        Progress bars (see :func:`simulate_moving_load`).
+    dt, t_end : float, optional
+        Override the file's time step and end time [s] (e.g. for quick checks).
+    only : sequence of str, optional
+        Run only the cases with these labels.
+
+    Returns
+    -------
+    dict of str -> SimResult
+        In the file's order.
+    """
+    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    fem = assemble(scn.frame_model.frame)
+    out = {}
+    st = dict(scn.settings)
+    for spec in scn.runs:
+        if only is not None and spec.label not in only:
+            continue
+        kw = {}
+        if spec.load == "mass":
+            kw["mass"] = spec.mass
+        else:
+            kw["force"] = spec.force if spec.force is not None else weight_force(spec.mass, st.get("g", STANDARD_GRAVITY))
+        out[spec.label] = simulate_moving_load(
+            fem, spec.trajectory, dt=dt or scn.dt, t_end=t_end or scn.t_end, damping=scn.damping,
+            progress=progress, label=spec.label, **kw, **st)
+    return out
+
