@@ -533,6 +533,115 @@ def _read_toml(path):
         raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
 
 
+def _frame_model(s, base):
+    """The frame model a ``[scenario]`` table names (relative to the scenario's folder first)."""
+    ref = s.get("frame")
+    if not isinstance(ref, str):
+        raise GantryError("the scenario must name its frame model", field="scenario.frame", value=ref,
+                          expected='a model file or shipped model name, e.g. "thesis_frame"')
+    cand = Path(ref)
+    if base is not None and not cand.is_absolute():
+        for q in (Path(base) / ref, Path(base) / f"{ref}.toml"):
+            if q.exists():
+                cand = q
+                break
+    return load_model(cand)
+
+
+@dataclass(frozen=True)
+class CraneScenario:
+    """A case I or III scenario file: the frame and the crane runs to do on it.
+
+    Attributes
+    ----------
+    name, description, source, case : str
+        From the file.
+    frame_model : Model
+        The referenced frame model.
+    specs : tuple of CraneRunSpec
+        One per flexibility / swept value (see :func:`gantryctl.cases.parse_crane_scenario`).
+    """
+
+    name: str
+    description: str
+    source: str
+    case: str
+    frame_model: Model
+    specs: tuple
+
+
+def scenario_case(path):
+    """The load case ("I", "II" or "III") a scenario file declares (default II).
+
+    Parameters
+    ----------
+    path : str or Path
+        Scenario file or shipped name.
+    """
+    data, _ = _read_toml(path)
+    return str(data.get("scenario", {}).get("case", "II"))
+
+
+def load_crane_scenario(path) -> CraneScenario:
+    """Read a case I / III scenario file (see ``docs/scenarios.md``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, or the name of a shipped scenario (``"case1_flexibility"``).
+
+    Returns
+    -------
+    CraneScenario
+    """
+    from .cases import parse_crane_scenario
+
+    data, p = _read_toml(path)
+    try:
+        if "scenario" not in data:
+            raise GantryError("missing [scenario] table", field="scenario", expected="a [scenario] table")
+        s = data["scenario"]
+        specs = parse_crane_scenario(s, _frame_model(s, p.parent), source=str(p))
+        return CraneScenario(s.get("name") or p.stem, s.get("description", ""), str(p), s.get("case"),
+                             _frame_model(s, p.parent), tuple(specs))
+    except GantryError as exc:
+        raise exc.with_source(str(p)) from None
+
+
+def run_crane_scenario(scn: CraneScenario, *, progress=None, dt=None, t_end=None, only=None):
+    """Run a case I / III scenario; returns ``{label: CraneRun}`` in file order.
+
+    Parameters
+    ----------
+    scn : CraneScenario
+        From :func:`load_crane_scenario`.
+    progress : bool, optional
+        Progress bars of the runs.
+    dt, t_end : float, optional
+        Override the file's time step and duration [s].
+    only : sequence of str, optional
+        Labels of the runs to do.
+    """
+    from .cases import run_crane
+
+    labels = [sp_.label for sp_ in scn.specs]
+    if only:
+        bad = [o for o in only if o not in labels]
+        if bad:
+            raise GantryError("unknown run label", field="only", value=bad[0], expected=", ".join(labels))
+    out = {}
+    for sp_ in scn.specs:
+        if only and sp_.label not in only:
+            continue
+        kw = dict(sp_.kwargs)
+        if dt is not None:
+            kw["dt"] = dt
+        if t_end is not None:
+            kw["t_end"] = t_end
+        out[sp_.label] = run_crane(sp_.frame, sp_.crane, progress=progress, **kw)
+    return out
+
+
 def load_scenario(path) -> Scenario:
     """Read a case-II scenario file (``[scenario]`` with ``frame = "<model>"``).
 
@@ -585,17 +694,7 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
         raise GantryError("only load case II scenarios are handled here", field="scenario.case", value=case,
                           expected="II")
     name = s.get("name") or Path(source).stem
-    ref = s.get("frame")
-    if not isinstance(ref, str):
-        raise GantryError("the scenario must name its frame model", field="scenario.frame", value=ref,
-                          expected='a model file or shipped model name, e.g. "thesis_frame"')
-    cand = Path(ref)
-    if base is not None and not cand.is_absolute():
-        for q in (Path(base) / ref, Path(base) / f"{ref}.toml"):
-            if q.exists():
-                cand = q
-                break
-    frame_model = load_model(cand)
+    frame_model = _frame_model(s, base)
     loads = s.get("loads", ["mass"])
     loads = [loads] if isinstance(loads, str) else list(loads)
     for ld in loads:

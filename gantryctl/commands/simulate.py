@@ -1,16 +1,19 @@
-"""Run a load-case scenario: moving force / moving mass on the frame (case II).
+"""Run a load-case scenario: swinging payload (case I), moving load (case II), moving crane (case III).
 
 ``gantryctl simulate SCENARIO [--json] [--out FILE.npz]`` where SCENARIO is a scenario
-file or a shipped name (``case2_beam``, ``case2_portal``, ``case2_frame``,
-``case2_mass_study``, ``case2_velocity_study``).
+file or a shipped name (``case1_flexibility``, ``case2_frame``, ``case3_bangbang``, ...).
+The file's ``[scenario] case`` picks the load case.
 """
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from ..analysis import summarize
-from ..simulate import load_scenario, run_scenario, save_results
+from ..cases import crane_summary
+from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, save_results, scenario_case
 
 
 def add_arguments(p):
@@ -38,8 +41,58 @@ def _table(name, summaries):
     return "\n".join(lines)
 
 
+def _crane_table(name, summaries):
+    lines = [f"{name}: {len(summaries)} run(s); swing frequencies by sub-bin FFT, c_p displacements [mm]",
+             f"{'run':<24} {'f_theta':>8} {'f_phi':>8} {'max th':>7} {'max ph':>7} {'max dth':>8} "
+             f"{'ux':>8} {'uy':>8} {'uz':>8} {'DAF x':>7} {'DAF y':>7} {'DAF z':>7}"]
+
+    def g(s, k, scale=1.0, fmt="8.4f"):
+        v = s.get(k)
+        return format(v * scale, fmt) if v is not None else format("-", ">" + fmt.split(".")[0])
+
+    for s in summaries:
+        lines.append(f"{s['label']:<24} {g(s, 'f_theta_hz')} {g(s, 'f_phi_hz')} {g(s, 'max_abs_theta_deg', 1, '7.3f')} "
+                     f"{g(s, 'max_abs_phi_deg', 1, '7.3f')} {g(s, 'max_abs_delta_theta_deg', 1, '8.4f')} "
+                     f"{g(s, 'max_abs_cp_ux_m', 1e3, '8.4f')} {g(s, 'max_abs_cp_uy_m', 1e3, '8.4f')} "
+                     f"{g(s, 'max_abs_cp_uz_m', 1e3, '8.4f')} {g(s, 'daf_cp_ux', 1, '7.3f')} "
+                     f"{g(s, 'daf_cp_uy', 1, '7.3f')} {g(s, 'daf_cp_uz', 1, '7.3f')}")
+    return "\n".join(lines)
+
+
+def _run_crane(args):
+    scn = load_crane_scenario(args.scenario)
+    runs = run_crane_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
+                              only=args.only)
+    rigid = next((r for lab, r in runs.items() if r.info.get("flexibility") == "rigid"), None)
+    summaries = []
+    for lab, r in runs.items():
+        ref = rigid if (rigid is not None and rigid is not r and rigid.time.size == r.time.size) else None
+        summaries.append({"label": lab, **crane_summary(r, rigid=ref)})
+    if args.out:
+        arrays = {}
+        for i, (lab, r) in enumerate(runs.items()):
+            arrays[f"run{i}_label"] = np.array(lab)
+            arrays[f"run{i}_time"] = r.time
+            arrays[f"run{i}_crane"] = r.crane
+            arrays[f"run{i}_frame"] = r.frame
+            arrays[f"run{i}_contact_force"] = r.contact_force
+        arrays["crane_names"] = np.array(runs[next(iter(runs))].CRANE_NAMES)
+        arrays["frame_names"] = np.array(runs[next(iter(runs))].frame_names)
+        np.savez_compressed(args.out, **arrays)
+    if args.json:
+        print(json.dumps({"scenario": scn.name, "case": scn.case, "source": scn.source,
+                          "frame": scn.frame_model.name, "runs": summaries, "out": args.out}, indent=2))
+    else:
+        print(_crane_table(scn.name, summaries))
+        if args.out:
+            print(f"saved {len(runs)} run(s) to {args.out}")
+    return 0
+
+
 def run(args):
     """Run ``gantryctl simulate``."""
+    if scenario_case(args.scenario) in ("I", "III"):
+        return _run_crane(args)
     scn = load_scenario(args.scenario)
     results = run_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
                            only=args.only)
