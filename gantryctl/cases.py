@@ -40,6 +40,7 @@ __all__ = [
     "Prescribed",
     "run_crane",
     "frame_damping",
+    "MSDPendulum",
 ]
 
 FLEXIBILITIES = ("rigid", "cable", "frame", "full")
@@ -663,3 +664,79 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0):
                 out[f"daf_cp_{d}"] = float(np.abs(y).max() / abs(stat[i]))
     out["x_T_final_m"] = float(run["x_T"][-1])
     return out
+
+
+# ----------------------------------------------------------------------------------------
+# Sec. 5.3: a pendulum hanging from a vertical mass-spring-damper
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MSDPendulum:
+    """The coupled verification system of thesis Sec. 5.3 (Fig. 5.2, Table 5.2).
+
+    A mass-spring-damper moving vertically (y) carries the pivot of a rigid pendulum.
+    It runs through the same staggered Newmark-RK4 machinery as the crane on the frame:
+    the MSD is the "structure" (Newmark), the pendulum the "crane" (RK4).
+
+    Parameters
+    ----------
+    M, C, K : float
+        MSD mass [kg], damping [N s/m], stiffness [N/m].
+    m, l : float
+        Pendulum mass [kg] and length [m].
+    g : float
+        Gravity [m/s^2].
+    """
+
+    M: float
+    C: float
+    K: float
+    m: float
+    l: float
+    g: float = 9.81
+
+    def __post_init__(self):
+        for name in ("M", "K", "m", "l", "g"):
+            check_positive(f"msd.{name}", getattr(self, name))
+        check_nonnegative("msd.C", self.C)
+
+    @property
+    def static_y(self):
+        """Static MSD displacement under the weights [m]."""
+        return -(self.M + self.m) * self.g / self.K
+
+    @property
+    def frequencies_hz(self):
+        """Pendulum sqrt(g/l)/2pi and MSD sqrt(K/(M+m))/2pi [Hz] (the linear, decoupled modes)."""
+        return (math.sqrt(self.g / self.l) / (2 * math.pi), math.sqrt(self.K / (self.M + self.m)) / (2 * math.pi))
+
+    def run(self, *, theta0, y0=0.0, t_end, dt, force=None, coupling="corrected", compile=True):
+        """Integrate; returns a :class:`CraneRun` with the MSD displacement as output "y".
+
+        Parameters
+        ----------
+        theta0 : float
+            Initial swing [rad].
+        y0 : float
+            Initial MSD displacement from its static position [m].
+        t_end, dt : float
+            Duration and time step [s].
+        force : callable, optional
+            Vertical force on the MSD ``force(t)`` [N] (Sec. 5.3.2).
+        coupling : str
+            See :mod:`gantryctl.coupled`.
+        compile : bool
+            Natively compile the pendulum step.
+        """
+        import scipy.sparse as sp_
+
+        from .coupled import DirectSupport
+
+        crane = CraneParams(m_T=1e-9, m_p=self.m, l_p=self.l, k=math.inf, g=self.g)  # massless pivot
+        F_ext = np.array([-self.M * self.g])
+        sim = CoupledSimulator(sp_.csr_matrix([[self.M]]), sp_.csr_matrix([[self.C]]), sp_.csr_matrix([[self.K]]),
+                               DirectSupport([0], "y"), crane, dt, rigid_cable=True, planar=True,
+                               trolley="acceleration", coupling=coupling, output_dofs=[0], output_names=["y"],
+                               F_ext=F_ext, compile=compile)
+        load = None if force is None else (lambda t: np.array([float(force(t))]))  # noqa: E731
+        return sim.run([0.0, float(theta0), 0.0, 0.0], t_end, lambda t: (0.0, 0.0, 0.0),
+                       q0=np.array([self.static_y + y0]), v0=np.zeros(1), progress=False, structure_load=load)

@@ -111,6 +111,10 @@ class TopBeamSupport:
 
     def locate(self, x, t=None):
         """Index of the top-beam element holding position ``x`` [m] (right-continuous)."""
+        if not math.isfinite(x):
+            when = "" if t is None else f" at t = {t:.4g} s"
+            raise SimulationError(f"the state became non-finite{when}", field="x_T", value=float(x),
+                                  expected="finite values (reduce dt?)")
         if not (-1e-9 * self.length <= x <= self.length * (1 + 1e-9)):
             when = "" if t is None else f" at t = {t:.4g} s"
             raise SimulationError(f"the trolley left the top beam{when}", field="x_T", value=float(x),
@@ -606,7 +610,8 @@ class CoupledSimulator:
         return q[:self.n]
 
     # -- the run --------------------------------------------------------------------------
-    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None, energy=False, hold=False):
+    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None, energy=False, hold=False,
+            structure_load=None):
         """Integrate from t = 0 to ``t_end``.
 
         Parameters
@@ -625,6 +630,9 @@ class CoupledSimulator:
             deflection under the crane at rest, zero velocity.
         progress : bool, optional
             Show a progress bar (default: when the run has more than 4000 steps).
+        structure_load : callable, optional
+            ``structure_load(t) -> (n,)``: a time-varying load on the structure's free DOFs
+            [N], added to the constant ``F_ext``.
         hold : bool
             Hold each step's inputs at their value at the start of the step (exact for a
             piecewise-constant drive that switches on the time grid); otherwise RK4
@@ -702,7 +710,8 @@ class CoupledSimulator:
         N, dN, ddN = sup.shapes(e, xc[ix])
         m = self.m_move
         Vm, Vc, Vk = m * N, 2 * m * xc[ixd] * dN, m * (xc[ixd] ** 2 * ddN + xcd0[ixd] * dN)
-        F0 = nm.pad(self.F_ext)
+        F0 = nm.pad(self.F_ext if structure_load is None
+                    else self.F_ext + np.asarray(structure_load(0.0), dtype=float))
         F0[idx] += f_s0 + N.T @ (Vc @ G[1] + Vk @ G[0])
         X[2, :n] = nm.initial_acceleration(X[0, :n], X[1, :n], F0[:n], e, N.T, Vm, Vc, Vk)
 
@@ -757,6 +766,8 @@ class CoupledSimulator:
                 v_xc[:] = xc
                 # the constant-matrix part of the effective load and its solution, once a
                 # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
+                if structure_load is not None:
+                    F_base[:n] = self.F_ext + np.asarray(structure_load(k * dt), dtype=float)
                 y0 = solve(F_base + S @ (Hm @ X[:3]).ravel()[:S.shape[1]])
                 r_a = -a0c * X[0] - a2 * X[1] - a3 * X[2]
                 xc_prev = None

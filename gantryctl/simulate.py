@@ -642,6 +642,54 @@ def run_crane_scenario(scn: CraneScenario, *, progress=None, dt=None, t_end=None
     return out
 
 
+def load_msd_scenario(path):
+    """Read a Sec. 5.3 MSD-pendulum scenario (``case = "MSD"``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file or a shipped name (``"msd_pendulum"``).
+
+    Returns
+    -------
+    tuple
+        ``(name, source, MSDPendulum, run keyword arguments)``.
+    """
+    from .cases import MSDPendulum
+
+    data, p = _read_toml(path)
+    try:
+        s = data.get("scenario", {})
+        allowed = {"name", "description", "case", "dt", "t_end", "theta0_deg", "y0", "msd", "force", "coupling", "notes"}
+        bad = sorted(set(s) - allowed)
+        if bad:
+            raise GantryError("unknown key(s): " + ", ".join(bad), field=f"scenario.{bad[0]}",
+                              expected="one of " + ", ".join(sorted(allowed)))
+        m = s.get("msd")
+        if not isinstance(m, dict):
+            raise GantryError("missing MSD table", field="scenario.msd", expected="M, C, K, m, l")
+        bad = sorted(set(m) - {"M", "C", "K", "m", "l", "g"})
+        if bad:
+            raise GantryError("unknown key(s): " + ", ".join(bad), field=f"scenario.msd.{bad[0]}",
+                              expected="M, C, K, m, l, g")
+        for key in ("M", "C", "K", "m", "l"):
+            if key not in m:
+                raise GantryError("missing required key", field=f"scenario.msd.{key}", expected="a number")
+        sys_ = MSDPendulum(**{k: float(v) for k, v in m.items()})
+        kw = {"theta0": math.radians(float(s.get("theta0_deg", 0.0))), "y0": float(s.get("y0", 0.0)),
+              "t_end": check_positive("scenario.t_end", s.get("t_end"), unit="s"),
+              "dt": check_positive("scenario.dt", s.get("dt", 0.001), unit="s"),
+              "coupling": s.get("coupling", "corrected")}
+        f = s.get("force")
+        if f is not None:
+            amp = float(f.get("amplitude", 0.0))
+            w = 2 * math.pi * check_positive("scenario.force.frequency_hz", f.get("frequency_hz"), unit="Hz")
+            kw["force"] = lambda t, a=amp, w=w: a * math.sin(w * t)  # noqa: E731
+        return s.get("name", p.stem), str(p), sys_, kw
+    except GantryError as exc:
+        raise exc.with_source(str(p)) from None
+
+
 def load_scenario(path) -> Scenario:
     """Read a case-II scenario file (``[scenario]`` with ``frame = "<model>"``).
 

@@ -9,7 +9,7 @@ import pytest
 
 from gantryctl.errors import GantryError
 from gantryctl.io import shipped_models
-from gantryctl.simulate import load_crane_scenario, load_scenario, scenario_case
+from gantryctl.simulate import load_crane_scenario, load_msd_scenario, load_scenario, scenario_case
 
 
 def cli(*argv):
@@ -23,6 +23,9 @@ def test_every_shipped_scenario_parses(path):
     if case in ("I", "III"):
         scn = load_crane_scenario(path)
         assert len(scn.specs) >= 1 and all(s.kwargs["t_end"] > 0 for s in scn.specs)
+    elif case == "MSD":
+        name, _, sys_, kw = load_msd_scenario(path)
+        assert sys_.frequencies_hz[1] == pytest.approx(5.084, abs=1e-3) and kw["t_end"] > 0
     else:
         scn = load_scenario(path)
         assert len(scn.runs) >= 1
@@ -61,3 +64,12 @@ def test_bad_crane_scenario_names_file_and_field(tmp_path):
                  '[scenario.crane]\nm_T = 50.0\nm_p = 3.0\nl_p = 1.0\nk = 2.5e5\n')
     with pytest.raises(GantryError, match="scenario.wobble"):
         load_crane_scenario(f)
+
+
+def test_msd_scenario_from_the_cli():
+    code, stdout, err = cli("simulate", "msd_pendulum", "--json", "--t-end", "20")
+    assert code == 0, err
+    r = json.loads(stdout)
+    # 20-s window, sub-bin FFT: theta at sqrt(g/l)/2pi; y after the 5 Hz transient at 2x that
+    assert r["f_theta_hz"] == pytest.approx(r["pendulum_hz_analytic"], rel=1e-3)
+    assert r["f_y_hz"] == pytest.approx(2 * r["pendulum_hz_analytic"], rel=2e-3)

@@ -314,3 +314,28 @@ def test_bang_bang_moves_the_centre_of_mass_exactly_the_design_distance(flexibil
     after = r.time >= T
     assert np.abs(xcm[after] - (2.0 + d)).max() < 1e-9 * d
     assert np.degrees(np.abs(r["theta"][after]).max()) > 0.5  # the payload still swings
+
+
+def test_msd_pendulum_small_swing_matches_the_linear_model():
+    # linearised Sec. 5.3 system: theta'' + g/l theta = 0 and (M + m) y'' + C y' + K y = 0,
+    # decoupled; the nonlinear run at 0.05 deg approaches it to O(theta0^2)
+    from gantryctl.cases import MSDPendulum
+
+    sys_ = MSDPendulum(MSD_M, MSD_C, MSD_K, 0.9, 0.5)
+    th0 = math.radians(0.05)
+    r = sys_.run(theta0=th0, y0=0.0, t_end=10.0, dt=5e-4)
+    w = math.sqrt(G / 0.5)
+    assert np.abs(r["theta"] - th0 * np.cos(w * r.time)).max() / th0 < 1e-5  # observed 2e-6
+    # the products y theta (vertical pivot motion modulating gravity) are second order: test
+    # the MSD with a larger offset on its own
+    y0 = 1e-4
+    r = sys_.run(theta0=th0, y0=y0, t_end=10.0, dt=5e-4)
+    # y: damped oscillator from y0 at rest (Newmark: O(dt^2) period error at 5 Hz)
+    mt = MSD_M + 0.9
+    wn, z = math.sqrt(MSD_K / mt), MSD_C / (2 * math.sqrt(MSD_K * mt))
+    wd = wn * math.sqrt(1 - z * z)
+    y_lin = y0 * np.exp(-z * wn * r.time) * (np.cos(wd * r.time) + z / math.sqrt(1 - z * z) * np.sin(wd * r.time))
+    # observed 8e-5 of y0 (the swing's quadratic forcing adds ~1e-9 m)
+    assert np.abs(r["y"] - sys_.static_y - y_lin).max() / y0 < 2e-4
+    f = sys_.frequencies_hz
+    assert f[0] == pytest.approx(0.70497, rel=1e-4) and f[1] == pytest.approx(5.0840, rel=1e-4)

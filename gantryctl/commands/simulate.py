@@ -89,10 +89,43 @@ def _run_crane(args):
     return 0
 
 
+def _run_msd(args):
+    from ..analysis import peak_frequency
+    from ..simulate import load_msd_scenario
+
+    name, source, sys_, kw = load_msd_scenario(args.scenario)
+    if args.dt:
+        kw["dt"] = args.dt
+    if args.t_end:
+        kw["t_end"] = args.t_end
+    r = sys_.run(**kw)
+    dt = kw["dt"]
+    y = r["y"] - sys_.static_y
+    fp, fm = sys_.frequencies_hz
+    out = {"scenario": name, "case": "MSD", "source": source, "dt": dt, "t_end": kw["t_end"],
+           "pendulum_hz_analytic": fp, "msd_hz_analytic": fm,
+           "f_theta_hz": float(peak_frequency(r["theta"], dt, fmax=3.0)),
+           "f_y_hz": float(peak_frequency(y, dt, fmax=20.0)),
+           "max_abs_theta_deg": float(np.degrees(np.abs(r["theta"]).max())), "max_abs_y_m": float(np.abs(y).max())}
+    if args.out:
+        np.savez_compressed(args.out, time=r.time, theta=r["theta"], y=r["y"])
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{name}: pendulum on a vertical MSD (Sec. 5.3)")
+        print(f"  theta: dominant {out['f_theta_hz']:.4f} Hz (sqrt(g/l)/2pi = {fp:.4f} Hz), max {out['max_abs_theta_deg']:.3f} deg")
+        print(f"  y:     dominant {out['f_y_hz']:.4f} Hz (MSD {fm:.4f} Hz; 2 x pendulum {2 * fp:.4f} Hz), "
+              f"max {1e3 * out['max_abs_y_m']:.6f} mm")
+    return 0
+
+
 def run(args):
     """Run ``gantryctl simulate``."""
-    if scenario_case(args.scenario) in ("I", "III"):
+    case = scenario_case(args.scenario)
+    if case in ("I", "III"):
         return _run_crane(args)
+    if case == "MSD":
+        return _run_msd(args)
     scn = load_scenario(args.scenario)
     results = run_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
                            only=args.only)
