@@ -25,6 +25,8 @@ def add_arguments(p):
     p.add_argument("--dt", type=float, help="override the time step [s]")
     p.add_argument("--t-end", type=float, dest="t_end", help="override the end time [s]")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    p.add_argument("--plot", metavar="FILE.png", help="case I/III: write the thesis-style figure (swing, deviation, "
+                                                      "c_p displacements, spectrum, phase portrait)")
 
 
 def _table(name, summaries):
@@ -79,6 +81,10 @@ def _run_crane(args):
         arrays["crane_names"] = np.array(runs[next(iter(runs))].CRANE_NAMES)
         arrays["frame_names"] = np.array(runs[next(iter(runs))].frame_names)
         np.savez_compressed(args.out, **arrays)
+    if args.plot:
+        from ..report import save_crane_figure
+
+        save_crane_figure(runs, args.plot, title=f"{scn.name}: {scn.description}")
     if args.json:
         print(json.dumps({"scenario": scn.name, "case": scn.case, "source": scn.source,
                           "frame": scn.frame_model.name, "runs": summaries, "out": args.out}, indent=2))
