@@ -24,11 +24,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse.linalg as spla
 
-from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit
+from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit, stage_inputs
 from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_nonnegative, check_positive
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
+from .fe.element import shape_functions
 from .params import Frame
 
 __all__ = [
@@ -41,6 +43,8 @@ __all__ = [
     "run_crane",
     "frame_damping",
     "MSDPendulum",
+    "static_cp_path",
+    "crane_summary",
 ]
 
 FLEXIBILITIES = ("rigid", "cable", "frame", "full")
@@ -192,21 +196,31 @@ class Prescribed:
     Parameters
     ----------
     trajectory : object
-        Anything with ``x(t)``, ``xdot(t)``, ``xddot(t)`` [m, m/s, m/s^2], e.g. the
-        profiles of :mod:`gantryctl.loads`.
+        A :mod:`gantryctl.loads` trajectory (``position``, ``velocity``,
+        ``acceleration`` of t) [m, m/s, m/s^2], or any object with ``x``, ``xdot``,
+        ``xddot``.
     """
 
     trajectory: object
     mode = "acceleration"
     piecewise_constant = False
 
+    def _f(self, name, alt, t):
+        tr = self.trajectory
+        fn = getattr(tr, name, None) or getattr(tr, alt, None)
+        if fn is None:
+            raise GantryError("a prescribed trajectory needs position/velocity/acceleration(t)",
+                              field="drive.trajectory", value=type(tr).__name__,
+                              expected="a gantryctl.loads trajectory")
+        return float(np.asarray(fn(t)).ravel()[0])
+
     def __call__(self, t):
         """Trolley acceleration at ``t`` [m/s^2]."""
-        return float(np.asarray(self.trajectory.xddot(t)))
+        return self._f("acceleration", "xddot", t)
 
     def initial(self, x0=None):
         """Initial position [m] and speed [m/s] of the trajectory."""
-        return float(np.asarray(self.trajectory.x(0.0))), float(np.asarray(self.trajectory.xdot(0.0)))
+        return self._f("position", "x", 0.0), self._f("velocity", "xdot", 0.0)
 
 
 # ----------------------------------------------------------------------------------------
@@ -310,8 +324,8 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     cp = fr.cp_node
     labels = ["cp"] + [str(n) for n in nodes]
     node_idx = [cp] + [fr.node_index(n) for n in nodes]
-    info = {"flexibility": flexibility, "drive": type(drive).__name__,
-            "rk4_dt_limit": rk4_dt_limit(crane, rigid_cable, drive.mode)}
+    info = {"flexibility": flexibility, "drive": type(drive).__name__, "m_T+m_p": crane.m_T + crane.m_p,
+            "g": crane.g, "rk4_dt_limit": rk4_dt_limit(crane, rigid_cable, drive.mode)}
     if flexibility in ("rigid", "cable"):
         run = _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, labels, L)
     else:
@@ -328,7 +342,7 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
         sim = CoupledSimulator(fem.Mff, C, fem.Kff, sup, crane, dt, rigid_cable=rigid_cable, planar=planar,
                                trolley=drive.mode, coupling=coupling, output_dofs=fidx, output_names=names,
                                compile=compile)
-        run = sim.run(xc0, t_end, inputs, progress=progress, hold=drive.piecewise_constant)
+        run = sim.run(xc0, t_end, inputs, progress=progress)
         q_st = sim.static_state(xs, xc0, np.array([drive(0.0), 0, 0]))
         info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in fem.free_index(dofs[:3])]
     run.info.update(info)
@@ -393,14 +407,10 @@ def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, 
     cm = build_crane_model(rigid_field(), rigid_cable=rigid_cable, planar=planar, trolley=drive.mode)
     nst = int(round(t_end / dt))
     time = np.arange(nst + 1) * dt
-    # inputs at the RK4 stage times (held over the step for piecewise-constant drives)
-    Uh = np.array([inputs(t) for t in np.arange(2 * nst + 1) * (0.5 * dt)], dtype=float)
-    if drive.piecewise_constant:
-        Ust = np.tile(Uh[0:-1:2], (1, 3))
-    else:
-        Ust = np.hstack([Uh[0:-1:2], Uh[1::2], Uh[2::2]])
+    # inputs at the RK4 stage times, one-sided at the step ends (see stage_inputs)
+    Ust = stage_inputs(inputs, nst, dt).reshape(nst, 9)
     X = _rigid_simulate(cm, xc0, Ust.T, cm.pack_params(crane), dt)
-    U = Uh[0:-1:2].T
+    U = np.array([inputs(t) for t in time[:-1]], dtype=float).T
     if not np.all(np.isfinite(X)):
         k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
         raise SimulationError("the state became non-finite", field="state", value=f"t = {time[k]:.4g} s")
@@ -623,12 +633,64 @@ def run_crane_specs(specs, *, progress=None):
     return out
 
 
-def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0):
+def static_cp_path(model, x_T, weight):
+    """Quasi-static displacement of c_p under a vertical weight at positions ``x_T``.
+
+    The weight acts downward (-y) at ``x_T`` on the top beam, distributed to the nodes
+    by the element's shape functions (the same interpolation the coupled model uses).
+    By Maxwell's reciprocity the c_p displacement for a load at ``x`` is the response
+    at ``x`` to unit loads at c_p, so three solves cover any number of positions.
+
+    Parameters
+    ----------
+    model : FEModel or Frame
+        The framework.
+    x_T : array_like, shape (n,)
+        Trolley positions along the top beam [m].
+    weight : float
+        Load magnitude [N] (e.g. ``(m_T + m_p) g``).
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        ``ux, uy, uz`` of c_p [m].
+    """
+    fem = model if isinstance(model, FEModel) else assemble(model)
+    fr = fem.frame
+    sup = TopBeamSupport(fem)
+    cp_free = fem.free_index([fem.dof(fr.cp_node, d) for d in ("ux", "uy", "uz")])
+    E = np.zeros((fem.n_free, 3))
+    for j, i in enumerate(cp_free):
+        if i >= 0:
+            E[i, j] = 1.0
+    lu = spla.splu(fem.Kff.tocsc())
+    W = np.vstack([lu.solve(E), np.zeros((1, 3))])  # last row: restrained DOFs read zero
+    x = np.atleast_1d(np.asarray(x_T, dtype=float))
+    e = np.clip(np.searchsorted(sup.x_nodes, x, side="right") - 1, 0, sup.n_elements - 1)
+    out = np.zeros((x.size, 3))
+    for el in np.unique(e):
+        m = e == el
+        L = sup.lengths[el]
+        N, _, _ = shape_functions((x[m] - sup.x_nodes[el]) / L, L)
+        idx = np.where(sup.dofs[el] >= 0, sup.dofs[el], fem.n_free)
+        out[m] = -float(weight) * np.einsum("nj,jd->nd", N.reshape(-1, 3, 12)[:, 1, :], W[idx])
+    return out
+
+
+
+#: Swing amplitudes below this are round-off, not motion [deg].
+_NOISE_DEG = 1e-6
+
+
+def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0, frame=None):
     """JSON-ready figures of a case I/III run.
 
-    Dominant swing frequencies (sub-bin FFT peak, :func:`gantryctl.analysis.peak_frequency`),
-    maxima of the swing angles and of the c_p displacements, the c_p DAF against the
-    static deflection under the crane at its start, and the largest deviation from a
+    Dominant swing frequencies (sub-bin FFT peak, :func:`gantryctl.analysis.peak_frequency`;
+    omitted for a swing below 1e-6 deg), maxima of the swing angles and of the c_p
+    displacements, the thesis' DAF at c_p (largest dynamic over largest static displacement,
+    the static one under the weight ``(m_T + m_p) g`` at the trolley's positions of the run;
+    None where the static one vanishes, e.g. axial and lateral at c_p for a trolley at the
+    centre of a symmetric frame) when ``frame`` is given, and the largest deviation from a
     rigid reference run when given.
 
     Parameters
@@ -639,14 +701,16 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0):
         Rigid-model run on the same time grid, for Delta theta and Delta phi.
     fmax : float
         Upper frequency bound of the swing-frequency search [Hz].
+    frame : Frame or FEModel, optional
+        The framework the run used, for the static displacements behind the DAF.
     """
-    from .analysis import peak_frequency
+    from .analysis import daf, peak_frequency
 
     dt = float(run.time[1] - run.time[0])
     out = {"flexibility": run.info.get("flexibility"), "t_end": float(run.time[-1]), "dt": dt}
     for ang in ("theta", "phi"):
         x = run[ang]
-        if np.ptp(x) > 0:
+        if np.degrees(np.ptp(x)) > _NOISE_DEG:
             out[f"f_{ang}_hz"] = float(peak_frequency(x, dt, fmax=fmax))
         out[f"max_abs_{ang}_deg"] = float(np.degrees(np.abs(x).max()))
         if rigid is not None:
@@ -654,14 +718,24 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0):
             out[f"max_abs_delta_{ang}_deg"] = float(np.degrees(np.abs(x[:n] - rigid[ang][:n]).max()))
     if np.ptp(run["delta"]) > 0:
         out["max_delta_m"] = float(run["delta"].max())
-    stat = run.info.get("static_cp")
-    for i, d in enumerate(("ux", "uy", "uz")):
-        name = f"cp.{d}"
-        if name in run.frame_names:
-            y = run[name]
-            out[f"max_abs_cp_{d}_m"] = float(np.abs(y).max())
-            if stat is not None and abs(stat[i]) > 0:
-                out[f"daf_cp_{d}"] = float(np.abs(y).max() / abs(stat[i]))
+    flexible_frame = run.info.get("flexibility") in ("frame", "full")
+    static = None
+    if frame is not None and flexible_frame and "m_T+m_p" in run.info:
+        static = static_cp_path(frame, run["x_T"], run.info["m_T+m_p"] * run.info["g"])
+    start = run.info.get("static_cp")
+    if start is not None:
+        # the deflection under the crane at rest in its initial state (swung cable included)
+        for i, d in enumerate(("ux", "uy", "uz")):
+            out[f"static_start_cp_{d}_m"] = float(start[i])
+    names = [f"cp.{d}" for d in ("ux", "uy", "uz")]
+    if all(nm in run.frame_names for nm in names):
+        Y = np.column_stack([run[nm] for nm in names])
+        dafs = daf(Y, static) if static is not None else None  # rtol against the largest (vertical)
+        for i, d in enumerate(("ux", "uy", "uz")):
+            out[f"max_abs_cp_{d}_m"] = float(np.abs(Y[:, i]).max())
+            if static is not None:
+                out[f"max_abs_static_cp_{d}_m"] = float(np.abs(static[:, i]).max())
+                out[f"daf_cp_{d}"] = float(dafs[i]) if math.isfinite(dafs[i]) else None
     out["x_T_final_m"] = float(run["x_T"][-1])
     return out
 

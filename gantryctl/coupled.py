@@ -53,6 +53,7 @@ __all__ = [
     "CoupledSimulator",
     "CraneRun",
     "rk4_dt_limit",
+    "stage_inputs",
 ]
 
 #: Coupling schemes: passes of the crane-frame stagger per step.
@@ -303,6 +304,33 @@ class MovingNewmark:
         a1_ = a0 * (q1 - q) - a2 * v - a3 * a
         v1 = v + a6 * a + a7 * a1_
         return q1, v1, a1_
+
+
+def stage_inputs(inputs, n_steps, dt):
+    """Drive values at the RK4 stage times of every step, shape (n_steps, 3, 3).
+
+    Stage 1 takes the right limit at the step's start, stages 2-3 the midpoint, stage 4
+    the left limit at its end (``t + dt - eps``): a drive that jumps on the time grid is
+    then integrated as the piecewise-smooth function it is, while a smooth drive is
+    sampled where RK4 wants it.
+
+    Parameters
+    ----------
+    inputs : callable
+        ``inputs(t) -> (u0, f_z, f_h)``.
+    n_steps : int
+        Number of steps.
+    dt : float
+        Time step [s].
+    """
+    eps = 1e-9 * dt
+    t = np.arange(n_steps) * dt
+    out = np.empty((n_steps, 3, 3))
+    for k, tk in enumerate(t):
+        out[k, 0] = inputs(tk + eps)
+        out[k, 1] = inputs(tk + 0.5 * dt)
+        out[k, 2] = inputs(tk + dt - eps)
+    return out
 
 
 def rk4_dt_limit(params: CraneParams, rigid_cable=False, trolley="force"):
@@ -610,8 +638,7 @@ class CoupledSimulator:
         return q[:self.n]
 
     # -- the run --------------------------------------------------------------------------
-    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None, energy=False, hold=False,
-            structure_load=None):
+    def run(self, xc0, t_end, inputs, *, q0=None, v0=None, progress=None, energy=False, structure_load=None):
         """Integrate from t = 0 to ``t_end``.
 
         Parameters
@@ -621,10 +648,12 @@ class CoupledSimulator:
             (``crane_model.crane_state_names``).
         t_end : float
             End time [s].
-        inputs : callable or ndarray
+        inputs : callable
             ``inputs(t) -> (u0, f_z, f_h)``: drive force [N] or acceleration [m/s^2],
-            lateral force [N], hoist force [N]; or an array (2 n_steps + 1, 3) of them at
-            every half step.
+            lateral force [N], hoist force [N]. RK4 samples it at its stage times, taking
+            the right limit at the start of a step and the left limit at its end, so
+            smooth drives keep the scheme's order and drives that jump on the time grid
+            (bang-bang, trapezoidal accelerations) are integrated exactly.
         q0, v0 : ndarray, optional
             Initial frame displacement and velocity on the free DOFs; default: static
             deflection under the crane at rest, zero velocity.
@@ -633,10 +662,6 @@ class CoupledSimulator:
         structure_load : callable, optional
             ``structure_load(t) -> (n,)``: a time-varying load on the structure's free DOFs
             [N], added to the constant ``F_ext``.
-        hold : bool
-            Hold each step's inputs at their value at the start of the step (exact for a
-            piecewise-constant drive that switches on the time grid); otherwise RK4
-            samples them at its stage times.
         energy : bool
             Record the total mechanical energy (frame strain + kinetic, crane kinetic +
             potential) in ``info["energy"]`` [J] (one extra call per step).
@@ -653,21 +678,15 @@ class CoupledSimulator:
         nst = int(round(t_end / self.dt))
         dt = self.dt
         time = np.arange(nst + 1) * dt
-        # inputs at every half step: RK4 samples the drive at its stage times when it
-        # is smooth; a piecewise-constant drive (switching on the time grid) is held
-        half = np.arange(2 * nst + 1) * (0.5 * dt)
-        if callable(inputs):
-            Uh = np.array([np.asarray(inputs(t), dtype=float) for t in half])
-        else:
-            Uh = np.asarray(inputs, dtype=float)
-        if Uh.shape != (2 * nst + 1, 3) or not np.all(np.isfinite(Uh)):
-            raise GantryError("inputs must give 3 finite values per half step", field="inputs",
-                              value=Uh.shape, expected=f"({2 * nst + 1}, 3) finite")
-        Uin = Uh[::2]
-        if hold:
-            Ustage = np.repeat(Uin[:-1, None, :], 3, axis=1)
-        else:
-            Ustage = np.stack([Uh[0:-1:2], Uh[1::2], Uh[2::2]], axis=1)
+        # inputs at the RK4 stage times (one-sided at the step ends) and at the time levels
+        if not callable(inputs):
+            raise GantryError("inputs must be a function of time", field="inputs", value=type(inputs).__name__,
+                              expected="inputs(t) -> (u0, f_z, f_h)")
+        Ustage = stage_inputs(inputs, nst, dt)
+        Uin = np.array([np.asarray(inputs(t), dtype=float) for t in time])
+        if not (np.all(np.isfinite(Ustage)) and np.all(np.isfinite(Uin))):
+            raise GantryError("the inputs are not finite", field="inputs", value="non-finite",
+                              expected="finite drive values")
         xc = np.asarray(xc0, dtype=float).ravel().copy()
         if xc.size != cm.n_xc or not np.all(np.isfinite(xc)):
             raise GantryError("wrong or non-finite crane state", field="xc0", value=xc.size,
@@ -745,7 +764,10 @@ class CoupledSimulator:
         F_base = nm.pad(self.F_ext)
         S, solve, Z, Gm = nm.S, nm.solve_padded, nm.Z, nm.G
         lo, hi = sup.x_nodes_lo, sup.x_nodes_hi
-        Gt = np.empty((ns, 8))  # G transposed: its C-order ravel is G's column-major one
+        Gt = v_G.reshape(ns, 8)  # G transposed, in place in the input buffer (C order = G's column-major)
+        lo, hi = [float(v) for v in lo], [float(v) for v in hi]
+        Ust9 = np.ascontiguousarray(Ustage.reshape(nst, 9))
+        col_sl = slice(0, 8) if list(col) == list(range(8)) else col
         max_it = {"thesis": 1, "corrected": 2}.get(self.coupling, self.max_iter)
         tol = self.tol if not fixed else -1.0
         check_every = 50
@@ -753,7 +775,7 @@ class CoupledSimulator:
         try:
             loaded = -1  # element whose parameters and Woodbury block sit in the input buffer
             for k in range(1, nst + 1):
-                v_u0[:] = Ustage[k - 1].ravel()  # column-major (3 x 3): stage-major rows
+                v_u0[:] = Ust9[k - 1]  # column-major (3 x 3): stage-major rows
                 v_u1[:] = Uin[k]
                 X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
                 idx = nm.idx[e]
@@ -768,12 +790,12 @@ class CoupledSimulator:
                 # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
                 if structure_load is not None:
                     F_base[:n] = self.F_ext + np.asarray(structure_load(k * dt), dtype=float)
-                y0 = solve(F_base + S @ (Hm @ X[:3]).ravel()[:S.shape[1]])
-                r_a = -a0c * X[0] - a2 * X[1] - a3 * X[2]
+                H = Hm @ X[:3]
+                y0 = solve(F_base + S @ H.ravel()[:S.shape[1]])
+                r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
                 xc_prev = None
                 for it in range(max_it):
                     np.dot(X[:, idx].T, P.T, out=Gt)
-                    v_G[:] = Gt.ravel()
                     o = fn(vin)
                     e1 = e
                     if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
@@ -794,7 +816,6 @@ class CoupledSimulator:
                         Gt[:, 1] = sd_e1 + tau * sdd_e1
                         Gt[:, 2] = sdd_e1
                         Gt[:, 3:] = G_e1[:, 3:]
-                        v_G[:] = Gt.ravel()
                         v_pf0[:] = sup.params(e1)
                         v_pf1[:] = sup.params(e1)
                         v_Ge[:] = Gm[e1].ravel()
@@ -835,7 +856,7 @@ class CoupledSimulator:
                 X[2] = a_1
                 X[:, n] = 0.0
                 xc, e = xc1, e1
-                crane[k, col] = xc
+                crane[k, col_sl] = xc
                 xdd_h[k] = o[oc[1] + ixd]
                 drv_h[k] = o[oc[2]]
                 outs[k] = q1[self.out_dofs]

@@ -69,7 +69,8 @@ def _run_crane(args):
     summaries = []
     for lab, r in runs.items():
         ref = rigid if (rigid is not None and rigid is not r and rigid.time.size == r.time.size) else None
-        summaries.append({"label": lab, **crane_summary(r, rigid=ref)})
+        spec = next(s_ for s_ in scn.specs if s_.label == lab)
+        summaries.append({"label": lab, **crane_summary(r, rigid=ref, frame=spec.frame)})
     if args.out:
         arrays = {}
         for i, (lab, r) in enumerate(runs.items()):
