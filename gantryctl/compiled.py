@@ -149,32 +149,11 @@ def native(fun: ca.Function, *, enabled=True, opt="-O1"):
     -------
     casadi.Function
     """
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if not enabled or cc is None or os.environ.get("GANTRYCTL_NO_COMPILE"):
+    lib = _build_library(fun, opt) if enabled else None
+    if lib is None:
         return fun
-    name = fun.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            src = fun.generate(f"{name}.c", {"with_header": False})
-            text = Path(tmp, src).read_text()
-        finally:
-            os.chdir(cwd)
-        key = hashlib.sha1((text + opt).encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{name}_{key}.so"
-        with _LOCK:
-            if key in _LOADED:
-                return _LOADED[key]
-            if not lib.exists():
-                tmp_lib = Path(tmp, lib.name)
-                try:
-                    subprocess.run([cc, opt, "-shared", "-fPIC", "-w", "-o", str(tmp_lib), str(Path(tmp, src)), "-lm"],
-                                   check=True, capture_output=True, timeout=300)
-                except (subprocess.SubprocessError, OSError) as exc:  # pragma: no cover - no usable compiler
-                    warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
-                    return fun
-                shutil.move(str(tmp_lib), lib)
-            out = ca.external(name, str(lib))
-            _LOADED[key] = out
-            return out
+    with _LOCK:
+        key = str(lib)
+        if key not in _LOADED:
+            _LOADED[key] = ca.external(fun.name(), key)
+        return _LOADED[key]

@@ -60,6 +60,19 @@ class SimulationError(GantryError):
     """A time integration produced a non-finite or non-physical state."""
 
 
+def _check_number(name, value, *, unit, strict):
+    import math
+
+    op = ">" if strict else ">="
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field=name, value=value, expected=f"{op} 0 {unit}".strip()) from None
+    if not math.isfinite(v) or (v <= 0.0 if strict else v < 0.0):
+        raise GantryError(f"must be finite and {op} 0", field=name, value=value, expected=f"{op} 0 {unit}".strip())
+    return v
+
+
 def check_positive(name, value, *, unit=""):
     """Raise GantryError unless ``value`` is a finite number > 0; return it as float.
 
@@ -72,15 +85,7 @@ def check_positive(name, value, *, unit=""):
     unit : str, optional
         Unit shown in the expected range.
     """
-    import math
-
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field=name, value=value, expected=f"a positive number {unit}".strip()) from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise GantryError("must be finite and > 0", field=name, value=value, expected=f"> 0 {unit}".strip())
-    return v
+    return _check_number(name, value, unit=unit, strict=True)
 
 
 def check_nonnegative(name, value, *, unit=""):
@@ -95,15 +100,7 @@ def check_nonnegative(name, value, *, unit=""):
     unit : str, optional
         Unit shown in the expected range.
     """
-    import math
-
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field=name, value=value, expected=f">= 0 {unit}".strip()) from None
-    if not math.isfinite(v) or v < 0.0:
-        raise GantryError("must be finite and >= 0", field=name, value=value, expected=f">= 0 {unit}".strip())
-    return v
+    return _check_number(name, value, unit=unit, strict=False)
 
 
 def check_finite(name, value):

@@ -25,7 +25,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Model", "load_model", "parse_model", "models_dir", "shipped_models"]
+__all__ = ["Model", "load_model", "parse_model", "read_toml", "models_dir", "shipped_models"]
 
 
 def models_dir():
@@ -121,6 +121,42 @@ class _Table:
                               value=unknown[0], expected="one of " + ", ".join(sorted(self.used)))
 
 
+def read_toml(path, *, kind="frame"):
+    """Read a TOML file, looking a bare name up in ``models/``.
+
+    The one place gantryctl reads input files: frame models go through
+    :func:`load_model`, scenario and study files through the modules that own them.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or the name of a shipped file (``"thesis_frame"``, ``"case2_frame"``).
+    kind : {"frame", "scenario"}
+        What is expected, for the list of shipped names in the message.
+
+    Returns
+    -------
+    data : dict
+        The parsed document.
+    path : Path
+        The file read.
+    """
+    p = Path(path)
+    if not p.exists() and not p.suffix:
+        cand = models_dir() / f"{p.name}.toml"
+        if cand.exists():
+            p = cand
+    if not p.exists():
+        what = "model" if kind == "frame" else kind
+        raise GantryError(f"{what} file not found", field="path" if kind == "frame" else kind, value=str(path),
+                          expected=f"an existing .toml file or a shipped {what} name: "
+                          + ", ".join(m.stem for m in shipped_models(kind)))
+    try:
+        return tomllib.loads(p.read_text()), p
+    except tomllib.TOMLDecodeError as exc:
+        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+
+
 def load_model(path) -> Model:
     """Load and validate a model file.
 
@@ -138,19 +174,7 @@ def load_model(path) -> Model:
     GantryError
         Naming the file, the field, the value and the expected range.
     """
-    p = Path(path)
-    if not p.exists() and not p.suffix:
-        cand = models_dir() / f"{p.name}.toml"
-        if cand.exists():
-            p = cand
-    if not p.exists():
-        raise GantryError("model file not found", field="path", value=str(path),
-                          expected="an existing .toml file or a shipped model name: "
-                          + ", ".join(m.stem for m in shipped_models()))
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    data, p = read_toml(path, kind="frame")
     try:
         return parse_model(data, source=str(p))
     except GantryError as exc:

@@ -28,7 +28,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import GantryError, check_positive
 from .fe.assemble import FEModel, assemble
-from .io import Model, load_model, models_dir
+from .io import Model, load_model, models_dir, read_toml
 from .loads import (STANDARD_GRAVITY, TopBeam, Trajectory, moving_mass_factors,
                     trajectory_from_dict, weight_force)
 from .newmark import MovingChunk, NewmarkConstants, NewmarkSolver, rayleigh_damping
@@ -516,21 +516,7 @@ _SCENARIO_KEYS = {"name", "description", "case", "frame", "loads", "mass", "forc
 
 
 def _read_toml(path):
-    # io.load_model reads frame models only (io.shipped_models(kind="scenario") lists
-    # these files); a scenario is parsed here and its frame reference goes through io.
-    p = Path(path)
-    if not p.exists() and not p.suffix:
-        cand = models_dir() / f"{p.name}.toml"
-        if cand.exists():
-            p = cand
-    if not p.exists():
-        shipped = sorted(q.stem for q in models_dir().glob("case*.toml"))
-        raise GantryError("scenario file not found", field="scenario", value=str(path),
-                          expected="an existing .toml file or a shipped scenario: " + ", ".join(shipped))
-    try:
-        return tomllib.loads(p.read_text()), p
-    except tomllib.TOMLDecodeError as exc:
-        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    return read_toml(path, kind="scenario")
 
 
 def _frame_model(s, base):

@@ -46,7 +46,7 @@ from .coupled import TopBeamSupport
 from .errors import GantryError, SimulationError
 from .fe.assemble import FEModel, assemble
 from .fe.element import shape_functions
-from .io import load_model, models_dir
+from .io import load_model, models_dir, read_toml
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -116,20 +116,7 @@ def shipped_studies():
 
 
 def _read_toml(path):
-    # NOTE: io.py is meant to be the only file reader; this stays here until io grows a
-    # generic scenario reader (the case-II code in simulate.py has the same stop-gap).
-    p = Path(path)
-    if not p.exists() and not p.suffix:
-        cand = models_dir() / f"{p.name}.toml"
-        if cand.exists():
-            p = cand
-    if not p.exists():
-        raise GantryError("study file not found", field="study", value=str(path),
-                          expected="an existing .toml file or a shipped study: " + ", ".join(shipped_studies()))
-    try:
-        return tomllib.loads(p.read_text()), p
-    except tomllib.TOMLDecodeError as exc:
-        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    return read_toml(path, kind="scenario")
 
 
 def load_study(path_or_name):
