@@ -237,7 +237,12 @@ class MovingNewmark:
             Ap = np.zeros((n + 1, n + 1))
             Ap[:n, :n] = self._Ainv
             self.solve_padded = Ap.__matmul__
+            # A0^{-1} [M C] once: the effective load's constant part is then one dense
+            # matvec per step instead of a sparse one followed by a dense one
+            self.AS = np.ascontiguousarray((self.S.T @ Ap.T).T)
         else:
+            self.AS = None
+
             def solve_padded(b, _lu=self._lu, _n=n):
                 y = np.zeros(_n + 1)
                 y[:_n] = _lu.solve(b[:_n])
@@ -474,11 +479,16 @@ class CoupledSimulator:
         effective mass), or the thesis' moving mass ``(m_T + m_p) N^T N`` with its
         Coriolis and centrifugal blocks ("total"; the staggered scheme is then unstable
         for an elastic cable, see docs/coupled.md).
+    implicit : {"mass", "full"}
+        With ``moving_mass="effective"``: keep only the effective mass implicit ("mass",
+        half the work per pass) or also the force's velocity and displacement Jacobians
+        ("full").
     """
 
     def __init__(self, M, C, K, support, params: CraneParams, dt, *, rigid_cable=False, planar=False,
                  trolley="force", coupling="corrected", beta=0.25, gamma=0.5, tol=1e-10, max_iter=20,
-                 output_dofs=(), output_names=(), F_ext=None, compile=True, moving_mass="effective"):
+                 output_dofs=(), output_names=(), F_ext=None, compile=True, moving_mass="effective",
+                 implicit="mass"):
         if coupling not in COUPLINGS:
             raise GantryError("unknown coupling", field="coupling", value=coupling,
                               expected=", ".join(COUPLINGS))
@@ -507,6 +517,9 @@ class CoupledSimulator:
             raise GantryError("unknown implicit moving-mass model", field="moving_mass", value=moving_mass,
                               expected="effective or total")
         self.moving_mass = moving_mass
+        if implicit not in ("mass", "full"):
+            raise GantryError("unknown implicit treatment", field="implicit", value=implicit, expected="mass or full")
+        self.implicit = implicit
         self._build_step()
 
     def _build_step(self):
@@ -514,7 +527,7 @@ class CoupledSimulator:
         cm = self.crane_model
         key = (cm.field.cache_key, cm.options,
                self.p_crane.size, self.moving_mass, self.m_move if self.moving_mass == "total" else None,
-               self.compile)
+               self.implicit, self.compile)
         hit = _PASS_CACHE.get(key)
         if hit is None:
             hit = self._build_pass()
@@ -525,44 +538,53 @@ class CoupledSimulator:
     def _build_pass(self):
         """Compile the crane half of one coupling pass into a single native call.
 
-        One call does the RK4 crane step over [t, t1] on the element under the trolley
-        at t, evaluates the crane at t1 on the element it is on then, and returns all
-        Newmark needs there: the element's share of the effective load (crane force
-        plus the moving-mass terms), the Woodbury correction ``W = U (I + B G U)^{-1} B``
-        of the moving block (``B = Vk + a0 Vm + a1 Vc``) and the contact force.
+        One call does the RK4 crane step over ``[t + t0, t + t0 + h]`` (the whole step, or
+        one side of a node crossing) on the element it is given, evaluates the crane at
+        the new time on the force element, and returns what Newmark needs there: the
+        Woodbury-corrected load ``c_e`` of the moving element, so that
+        ``q1 = y0 + Z_e c_e`` (see :class:`MovingNewmark`), and the contact force.
 
-        Input vector: ``xc, G (8 x n_s, column-major), u0, u1, pf0, pf1, Ge (n_s x n_s),
-        p_crane, dt, a0, a1``; the rows of G are ``s, sd, sdd_step`` at t on the step
-        element and ``s1, sd1, sdd1, hm, hc`` on the force element (see :meth:`run`).
+        Input vector: ``xc, G4 (4 x n_s), y0_e (n_s), u0 (3 x 3), u1, pf0, pf1,
+        Ge (n_s x n_s), p_crane, P (8 x 4), t0, h, dt, a0, a1`` (matrices column-major).
+        ``G4`` holds the element's rows of (q, v, a, a_new); ``P`` maps them to the support
+        path at t (``s, sd, sdd_step``) and to ``s1, sd1, sdd1`` predicted at t + dt and
+        ``hm, hc`` (Newmark's history terms) for the effective load (see :meth:`run`).
         """
         cm = self.crane_model
         nxc, ns, npf = cm.n_xc, cm.n_s, cm.field.n_params
         SX = ca.SX
         xc = SX.sym("xc", nxc)
-        G = SX.sym("G", 8, ns)
-        u0, u1 = SX.sym("u0", 3, 3), SX.sym("u1", 3)  # u0 columns: inputs at the RK4 stages t, t + dt/2, t + dt
+        G4 = SX.sym("G4", 4, ns)
+        y0e = SX.sym("y0e", ns)
+        u0, u1 = SX.sym("u0", 3, 3), SX.sym("u1", 3)  # u0 columns: inputs at the RK4 stages
         pf0, pf1 = SX.sym("pf0", npf), SX.sym("pf1", npf)
         Ge = SX.sym("Ge", ns, ns)
         pc = SX.sym("pc", self.p_crane.size)
-        dt, a0, a1c = SX.sym("dt"), SX.sym("a0"), SX.sym("a1")
+        Pm = SX.sym("P", 8, 4)
+        t0, h, dt, a0, a1c = SX.sym("t0"), SX.sym("h"), SX.sym("dt"), SX.sym("a0"), SX.sym("a1")
         m = self.m_move
-        # RK4 with the support on a constant-acceleration path and the inputs sampled at
-        # the stage times (a zero-order hold would make smooth drives first order)
+        G = ca.mtimes(Pm, G4)
+        # RK4 with the support on the step's constant-acceleration path and the inputs
+        # sampled at the stage times (a zero-order hold would make smooth drives first order)
         s0, sd0, sdd0 = G[0, :].T, G[1, :].T, G[2, :].T
         p0 = ca.vertcat(pc, pf0)
 
         def f(x, tau, u):
-            return cm.crane_rhs(x, s0 + tau * sd0 + 0.5 * tau**2 * sdd0, sd0 + tau * sdd0, sdd0, u, p0)[0]
+            tt = t0 + tau
+            return cm.crane_rhs(x, s0 + tt * sd0 + 0.5 * tt**2 * sdd0, sd0 + tt * sdd0, sdd0, u, p0)[0]
 
         k1 = f(xc, 0, u0[:, 0])
-        k2 = f(xc + 0.5 * dt * k1, 0.5 * dt, u0[:, 1])
-        k3 = f(xc + 0.5 * dt * k2, 0.5 * dt, u0[:, 1])
-        k4 = f(xc + dt * k3, dt, u0[:, 2])
-        xc1 = xc + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        s1, sd1, sdd1, hm, hc = (G[i, :].T for i in range(3, 8))
-        xcd1, f_s, drive = cm.crane_rhs(xc1, s1, sd1, sdd1, u1, ca.vertcat(pc, pf1))
+        k2 = f(xc + 0.5 * h * k1, 0.5 * h, u0[:, 1])
+        k3 = f(xc + 0.5 * h * k2, 0.5 * h, u0[:, 1])
+        k4 = f(xc + h * k3, h, u0[:, 2])
+        xc1 = xc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # the force half is built on symbols (Jacobians need them) and then applied to
+        # the predicted motion
+        xcs = SX.sym("xc1", nxc)
+        s1, sd1, sdd1, hm, hc = (SX.sym(nm_, ns) for nm_ in ("s1", "sd1", "sdd1", "hm", "hc"))
+        xcd1, f_s, drive = cm.crane_rhs(xcs, s1, sd1, sdd1, u1, ca.vertcat(pc, pf1))
         names = cm.crane_state_names
-        x1, xd1 = xc1[names.index("x_T")], xc1[names.index("x_T_dot")]
+        x1, xd1 = xcs[names.index("x_T")], xcs[names.index("x_T_dot")]
         xdd1 = xcd1[names.index("x_T_dot")]
         # interpolation at the contact point and its x-derivatives, from the field itself
         zs, xs = SX.sym("zs", ns), SX.sym("xs")
@@ -578,7 +600,11 @@ class CoupledSimulator:
             # exact linearisation of the crane force in the support motion: -J_a is the
             # crane's instantaneous effective mass (Schur complement: m_T + m_p for a rigid
             # cable, about m_T for an elastic one, ~0 along x for a free-rolling trolley)
-            Vm, Vc, Vk = (-ca.jacobian(f_s, v) for v in (sdd1, sd1, s1))
+            Vm = -ca.jacobian(f_s, sdd1)
+            if self.implicit == "full":
+                Vc, Vk = -ca.jacobian(f_s, sd1), -ca.jacobian(f_s, s1)
+            else:  # velocity and displacement dependence of the crane force stay explicit
+                Vc, Vk = SX.zeros(Vm.size1(), ns), SX.zeros(Vm.size1(), ns)
         if ns > 3:
             # f_s = N^T F (the crane touches at a point): factor every block as N^T V
             Proj = ca.solve(ca.mtimes(N, N.T), N)
@@ -597,8 +623,13 @@ class CoupledSimulator:
         b_e = f_s + ca.mtimes(U, ca.mtimes(Vm, sdd1 + hm) + ca.mtimes(Vc, sd1 + hc) + ca.mtimes(Vk, s1))
         B = Vk + a0 * Vm + a1c * Vc
         W = ca.mtimes(U, ca.solve(SX.eye(r) + ca.mtimes(B, ca.mtimes(Ge, U)), B))
-        ins = [xc, G, u0, u1, pf0, pf1, Ge, pc, dt, a0, a1c]
-        outs = [xc1, xcd1, drive, b_e, W, F_pt]
+        # Woodbury: q1 = y - Z_e W y_e, y = y0 + Z_e b_e, y_e = y0_e + G_e b_e
+        c_e = b_e - ca.mtimes(W, y0e + ca.mtimes(Ge, b_e))
+        force = ca.Function("force_part", [xcs, s1, sd1, sdd1, hm, hc, y0e, u1, pf1, Ge, pc, a0, a1c],
+                            [xcd1, drive, c_e, F_pt])
+        xcd1, drive, c_e, F_pt = force(xc1, *(G[i, :].T for i in range(3, 8)), y0e, u1, pf1, Ge, pc, a0, a1c)
+        ins = [xc, G4, y0e, u0, u1, pf0, pf1, Ge, pc, Pm, t0, h, dt, a0, a1c]
+        outs = [xc1, xcd1, drive, c_e, F_pt]
         fn = ca.Function("gantry_pass", ins, [ca.vertcat(*[ca.vec(o) for o in outs])])
         # one packed input, one dense packed output: each argument would cost a conversion
         n_in = sum(i.numel() for i in ins)
@@ -609,7 +640,7 @@ class CoupledSimulator:
             k0 += i.numel()
         tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
         flat = ca.Function(f"gantry_pass_{tag}_{nxc}", [vin], [ca.densify(fn(*parts))])
-        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, ns * ns, 3]
+        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3]
 
     def static_state(self, x_T, xc0, u0=None):
         """Frame deflection under the crane at rest at ``x_T`` (fixed-point passes).
@@ -755,16 +786,20 @@ class CoupledSimulator:
         if vin is None:
             vin = np.zeros(sum(self._in_sizes))
         cuts = np.cumsum([0] + self._in_sizes)
-        v_xc, v_G, v_u0, v_u1, v_pf0, v_pf1, v_Ge = (vin[cuts[i]:cuts[i + 1]] for i in range(7))
-        vin[cuts[7]:] = np.concatenate([pc, [dt, a0c, a1c]])
-        v_tail = vin[cuts[8]:cuts[9]]  # the time step of the crane part
-        oc = np.cumsum([0] + self._out_sizes)
+        (v_xc, v_G4, v_y0e, v_u0, v_u1, v_pf0, v_pf1, v_Ge, v_pc, v_P, v_t0, v_h, v_dt, v_a0, v_a1) = (
+            vin[cuts[i]:cuts[i + 1]] for i in range(15))
         ns = sup.n_s
+        v_pc[:] = pc
+        v_P[:] = P.ravel(order="F")
+        v_t0[0], v_h[0], v_dt[0], v_a0[0], v_a1[0] = 0.0, dt, dt, a0c, a1c
+        G4 = v_G4.reshape(ns, 4).T  # column-major (4 x ns) view: G4[r] is row r
+        oc = np.cumsum([0] + self._out_sizes)
         Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
         F_base = nm.pad(self.F_ext)
         S, solve, Z, Gm = nm.S, nm.solve_padded, nm.Z, nm.G
+        AS = nm.AS
+        yF = solve(F_base)
         lo, hi = sup.x_nodes_lo, sup.x_nodes_hi
-        Gt = v_G.reshape(ns, 8)  # G transposed, in place in the input buffer (C order = G's column-major)
         lo, hi = [float(v) for v in lo], [float(v) for v in hi]
         Ust9 = np.ascontiguousarray(Ustage.reshape(nst, 9))
         col_sl = slice(0, 8) if list(col) == list(range(8)) else col
@@ -772,6 +807,12 @@ class CoupledSimulator:
         tol = self.tol if not fixed else -1.0
         check_every = 50
         bar = _progress(progress, nst)
+
+        def load_element(el):
+            v_pf0[:] = sup.params(el)
+            v_pf1[:] = v_pf0
+            v_Ge[:] = Gm[el].ravel(order="F")
+
         try:
             loaded = -1  # element whose parameters and Woodbury block sit in the input buffer
             for k in range(1, nst + 1):
@@ -780,22 +821,24 @@ class CoupledSimulator:
                 X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
                 idx = nm.idx[e]
                 if loaded != e:
-                    pf = sup.params(e)
-                    v_pf0[:] = pf
-                    v_pf1[:] = pf
-                    v_Ge[:] = Gm[e].ravel()
+                    load_element(e)
                     loaded = e
                 v_xc[:] = xc
                 # the constant-matrix part of the effective load and its solution, once a
                 # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
                 if structure_load is not None:
                     F_base[:n] = self.F_ext + np.asarray(structure_load(k * dt), dtype=float)
+                    yF = solve(F_base)
                 H = Hm @ X[:3]
-                y0 = solve(F_base + S @ H.ravel()[:S.shape[1]])
+                if AS is not None:
+                    y0 = yF + AS @ H.ravel()[:AS.shape[1]]
+                else:
+                    y0 = solve(F_base + S @ H.ravel()[:S.shape[1]])
                 r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
+                np.take(y0, idx, out=v_y0e, mode="clip")
                 xc_prev = None
                 for it in range(max_it):
-                    np.dot(X[:, idx].T, P.T, out=Gt)
+                    G4[:] = X[:, idx]
                     o = fn(vin)
                     e1 = e
                     if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
@@ -806,34 +849,23 @@ class CoupledSimulator:
                         # would cost an O(dt) error per crossing
                         xb = hi[e] if o[ix] >= hi[e] else lo[e]
                         tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
-                        v_tail[0] = tau
+                        v_h[0] = tau
                         o = fn(vin)  # first part on element e (only the crane state is used)
                         v_xc[:] = o[oc[0]:oc[1]]
-                        # frame motion at t + tau under the step's constant acceleration guess
-                        G_e1 = X[:, idx1].T @ P.T
-                        s_e1, sd_e1, sdd_e1 = G_e1[:, 0], G_e1[:, 1], G_e1[:, 2]
-                        Gt[:, 0] = s_e1 + tau * sd_e1 + 0.5 * tau * tau * sdd_e1
-                        Gt[:, 1] = sd_e1 + tau * sdd_e1
-                        Gt[:, 2] = sdd_e1
-                        Gt[:, 3:] = G_e1[:, 3:]
-                        v_pf0[:] = sup.params(e1)
-                        v_pf1[:] = sup.params(e1)
-                        v_Ge[:] = Gm[e1].ravel()
-                        v_tail[0] = dt - tau
+                        G4[:] = X[:, idx1]
+                        np.take(y0, idx1, out=v_y0e, mode="clip")
+                        load_element(e1)
+                        v_t0[0], v_h[0] = tau, dt - tau
                         o = fn(vin)
                         # restore the buffer for a further pass, which starts again on e
-                        v_tail[0] = dt
+                        v_t0[0], v_h[0] = 0.0, dt
                         v_xc[:] = xc
-                        v_pf0[:] = pf
-                        v_pf1[:] = pf
-                        v_Ge[:] = Gm[e].ravel()
+                        load_element(e)
+                        np.take(y0, idx, out=v_y0e, mode="clip")
                     else:
                         idx1 = idx
                     xc1 = o[oc[0]:oc[1]].copy()
-                    b_e = o[oc[3]:oc[4]]
-                    W = o[oc[4]:oc[5]].reshape(ns, ns).T
-                    # Woodbury: q1 = y - Z_e W y_e with y = y0 + Z_e b_e, y_e = y0_e + G_e b_e
-                    q1 = y0 + Z[e1] @ (b_e - W @ (y0[idx1] + Gm[e1] @ b_e))
+                    q1 = y0 + Z[e1] @ o[oc[3]:oc[4]]
                     a_1 = a0c * q1 + r_a
                     if not iterated:
                         break
@@ -860,7 +892,7 @@ class CoupledSimulator:
                 xdd_h[k] = o[oc[1] + ixd]
                 drv_h[k] = o[oc[2]]
                 outs[k] = q1[self.out_dofs]
-                cf[k] = o[oc[5]:oc[6]]
+                cf[k] = o[oc[4]:oc[5]]
                 if energy:
                     E_h[k] = self._energy(X, xc, e)
                 if k % check_every == 0 or k == nst:
