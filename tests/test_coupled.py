@@ -177,7 +177,7 @@ def test_energy_balance_undamped_unforced(fem):
                                trolley="acceleration", coupling=c)
         E = sim.run(xc0, 20.0, lambda t: (0, 0, 0), energy=True).info["energy"]
         drift[c] = np.abs(E - E[0]).max() / e_swing
-    # observed at dt = 5 ms over 20 s: thesis 7.6e-3, corrected 2.0e-6, iterated 1.2e-7
+    # observed at dt = 5 ms over 20 s: thesis 1.9e-3, corrected 1.1e-6, iterated 2.4e-8
     assert drift["thesis"] > 1e-3
     assert drift["corrected"] < 5e-6
     assert drift["iterated"] < 3e-7
