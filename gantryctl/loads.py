@@ -30,6 +30,8 @@ Every block is ``Ng^T (...)``: rank 3, which the Newmark solver exploits.
 
 from __future__ import annotations
 
+import abc
+
 import math
 
 import numpy as np
@@ -84,7 +86,7 @@ def _times(t, name="t"):
 # --------------------------------------------------------------------------------------
 # trajectories
 # --------------------------------------------------------------------------------------
-class Trajectory:
+class Trajectory(abc.ABC):
     """A prescribed trolley motion along the top beam.
 
     Subclasses implement :meth:`evaluate`. Calling a trajectory returns the position
@@ -95,9 +97,9 @@ class Trajectory:
     #: short name used in scenario files and result metadata
     kind = "trajectory"
 
-    def evaluate(self, t):  # pragma: no cover - abstract
+    @abc.abstractmethod
+    def evaluate(self, t):
         """Position [m], speed [m/s], acceleration [m/s^2] at times ``t`` [s]."""
-        raise NotImplementedError
 
     def __call__(self, t):
         """Same as :meth:`evaluate`."""
@@ -119,9 +121,9 @@ class Trajectory:
         """First time [s] at which the load reaches a beam end moving outward, or None."""
         return None
 
-    def to_dict(self):  # pragma: no cover - abstract
+    @abc.abstractmethod
+    def to_dict(self):
         """Parameters as a JSON/TOML-ready dict (inverse of :func:`trajectory_from_dict`)."""
-        raise NotImplementedError
 
 
 class ConstantVelocity(Trajectory):

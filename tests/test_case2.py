@@ -279,11 +279,10 @@ def test_lateral_response_is_zero_for_the_symmetric_frame_but_not_with_the_print
     lateral response is round-off again. Checked over the first 3 s (on the re-tuned
     frame the printed (7, 6) entry makes the run grow exponentially later; see the docs)."""
     fr = thesis.frame
-    if not _symmetric_about_z(fr):  # pragma: no cover - the frame is being re-tuned
-        pytest.skip("thesis frame is not symmetric about z = 0")
+    # preconditions of the symmetry argument (the shipped thesis frame satisfies both)
+    assert _symmetric_about_z(fr), "thesis frame is not symmetric about z = 0"
     top = TopBeam(fr, thesis.R)
-    if not np.allclose(top.R, np.eye(3)):  # pragma: no cover
-        pytest.skip("top beam local axes are not the global ones")
+    assert np.allclose(top.R, np.eye(3)), "top beam local axes are not the global ones"
     m, dt, tr, ns = 1200.0, 0.005, ConstantVelocity(0.0, 1.0), 600
     r = simulate_moving_load(thesis, tr, mass=m, dt=dt, t_end=ns * dt)
     assert np.abs(r.cp[:, 2]).max() < 1e-12 * np.abs(r.cp[:, 1]).max()
