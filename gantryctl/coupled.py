@@ -930,6 +930,11 @@ class CoupledSimulator:
             raise SimulationError("the state became non-finite", field="state",
                                   value=f"at t = {k0 * dt:.4g} s, crane {dict(zip(names, np.round(xc, 6)))}",
                                   expected="finite values (reduce dt?)")
+        if iphi is not None and abs(xc[iphi]) >= math.pi / 2:
+            raise SimulationError("the run diverged: the out-of-plane swing passed 90 deg, which a continuous "
+                                  "motion cannot do (unstable time step or coupling?)", field="phi",
+                                  value=f"{math.degrees(xc[iphi]):.4g} deg at t = {k * dt:.4g} s",
+                                  expected="|phi| < 85 deg")
         if iphi is not None and abs(xc[iphi]) > math.radians(85.0):
             raise SimulationError("the out-of-plane swing angle approaches the spherical-coordinate singularity",
                                   field="phi", value=f"{math.degrees(xc[iphi]):.2f} deg at t = {k * dt:.4g} s",

@@ -339,3 +339,18 @@ def test_msd_pendulum_small_swing_matches_the_linear_model():
     assert np.abs(r["y"] - sys_.static_y - y_lin).max() / y0 < 2e-4
     f = sys_.frequencies_hz
     assert f[0] == pytest.approx(0.70497, rel=1e-4) and f[1] == pytest.approx(5.0840, rel=1e-4)
+
+
+def test_blow_up_is_stopped_with_time_and_state(fem):
+    # the thesis' literal moving mass (m_T + m_p) implicit with an elastic cable: the
+    # payload's share comes back one step late as a negative explicit mass and the
+    # stagger diverges (docs/coupled.md); the run must stop with the time, not return NaN
+    xc0 = [6.0, math.radians(5), math.radians(5), static_stretch(THESIS_CRANE), 0, 0, 0, 0]
+    sim = CoupledSimulator(fem.Mff, 0 * fem.Mff, fem.Kff, TopBeamSupport(fem), THESIS_CRANE, 0.005,
+                           trolley="acceleration", coupling="thesis", moving_mass="total")
+    with pytest.raises(SimulationError, match=r"(diverged|non-finite).*t = \d"):
+        sim.run(xc0, 5.0, lambda t: (0, 0, 0))
+    with pytest.raises(GantryError, match="xc0"):
+        sim.run([6.0, math.nan, 0, 0, 0, 0, 0, 0], 1.0, lambda t: (0, 0, 0))
+    with pytest.raises(GantryError, match="inputs"):
+        sim.run(xc0, 1.0, lambda t: (math.inf, 0, 0))
