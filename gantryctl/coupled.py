@@ -835,7 +835,7 @@ class CoupledSimulator:
                 else:
                     y0 = solve(F_base + S @ H.ravel()[:S.shape[1]])
                 r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
-                np.take(y0, idx, out=v_y0e, mode="clip")
+                v_y0e[:] = y0[idx]
                 xc_prev = None
                 for it in range(max_it):
                     G4[:] = X[:, idx]
@@ -853,7 +853,7 @@ class CoupledSimulator:
                         o = fn(vin)  # first part on element e (only the crane state is used)
                         v_xc[:] = o[oc[0]:oc[1]]
                         G4[:] = X[:, idx1]
-                        np.take(y0, idx1, out=v_y0e, mode="clip")
+                        v_y0e[:] = y0[idx1]
                         load_element(e1)
                         v_t0[0], v_h[0] = tau, dt - tau
                         o = fn(vin)
@@ -861,7 +861,7 @@ class CoupledSimulator:
                         v_t0[0], v_h[0] = 0.0, dt
                         v_xc[:] = xc
                         load_element(e)
-                        np.take(y0, idx, out=v_y0e, mode="clip")
+                        v_y0e[:] = y0[idx]
                     else:
                         idx1 = idx
                     xc1 = o[oc[0]:oc[1]].copy()
@@ -883,7 +883,8 @@ class CoupledSimulator:
                                               value=f"{self.max_iter} iterations at t = {k * dt:.4g} s",
                                               expected="a smaller dt, or coupling='corrected'")
                 its[k] = it + 1
-                X[1] += a6 * X[2] + a7 * a_1
+                X[1] += a6 * X[2]
+                X[1] += a7 * a_1
                 X[0] = q1
                 X[2] = a_1
                 X[:, n] = 0.0
