@@ -58,7 +58,6 @@ class FixedTrolley:
     """The trolley held in place (case I): prescribed zero acceleration."""
 
     mode = "acceleration"
-    piecewise_constant = True
 
     def __call__(self, t):
         """Drive input at time ``t`` [s]: 0 m/s^2."""
@@ -84,7 +83,6 @@ class BangBang:
     force: float
     t1: float
     mode = "force"
-    piecewise_constant = True
 
     def __post_init__(self):
         check_positive("BangBang.force", self.force, unit="N")
@@ -138,7 +136,6 @@ class Harmonic:
     omega: float
     t_off: float = math.inf
     mode = "force"
-    piecewise_constant = False
 
     def __post_init__(self):
         check_positive("Harmonic.force", self.force, unit="N")
@@ -168,7 +165,6 @@ class SampledForce:
     t: tuple
     f: tuple
     mode = "force"
-    piecewise_constant = False
 
     def __post_init__(self):
         t, f = np.asarray(self.t, float), np.asarray(self.f, float)
@@ -203,7 +199,6 @@ class Prescribed:
 
     trajectory: object
     mode = "acceleration"
-    piecewise_constant = False
 
     def _f(self, name, alt, t):
         tr = self.trajectory
