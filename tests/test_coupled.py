@@ -354,3 +354,21 @@ def test_blow_up_is_stopped_with_time_and_state(fem):
         sim.run([6.0, math.nan, 0, 0, 0, 0, 0, 0], 1.0, lambda t: (0, 0, 0))
     with pytest.raises(GantryError, match="inputs"):
         sim.run(xc0, 1.0, lambda t: (math.inf, 0, 0))
+
+
+def test_top_beam_refinement_converges_and_exercises_the_sparse_path():
+    # 1x (306 free DOFs, dense inverse) vs 16x (1206 DOFs, sparse LU): same physics
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from benchmarks.moving_loads import thesis_frame
+
+    drive = BangBang.for_distance(6.0, 1250.0, 13.0)
+    r1 = run_crane(thesis_frame(1), THESIS_CRANE, drive=drive, x0=1.0, t_end=15.0)
+    r16 = run_crane(thesis_frame(16), THESIS_CRANE, drive=drive, x0=1.0, t_end=15.0)
+    assert r16.info["n_free"] > 600  # the sparse branch of MovingNewmark
+    uy1, uy16 = np.abs(r1["cp.uy"]).max(), np.abs(r16["cp.uy"]).max()
+    assert uy16 == pytest.approx(uy1, rel=1e-4)  # observed 3e-6
+    assert r16["x_T"][-1] == pytest.approx(r1["x_T"][-1], abs=1e-3)
+    assert np.abs(r16["theta"] - r1["theta"]).max() < 1e-3 * np.abs(r1["theta"]).max() + 1e-6
