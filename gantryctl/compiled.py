@@ -103,9 +103,23 @@ class NativeVectorFunction:
                       self._w.ctypes.data_as(ctypes.c_void_p), 0)
         self.fun = fun
 
+    def share_input(self, other):
+        """Read the input from ``other``'s buffer (two Functions with one input layout).
+
+        Parameters
+        ----------
+        other : NativeVectorFunction
+            Function whose input buffer this one reads from now on.
+        """
+        if other.inbuf.size != self.inbuf.size:
+            raise ValueError("input sizes differ")
+        self.inbuf = other.inbuf
+        self._arg[0] = self.inbuf.ctypes.data
+
     def __call__(self, v):
         """Evaluate at ``v``; returns the shared output buffer (copy what you keep)."""
-        self.inbuf[:] = v
+        if v is not self.inbuf:
+            self.inbuf[:] = v
         if self._call(*self._args):
             raise RuntimeError(f"{self.fun.name()} failed")
         return self.outbuf

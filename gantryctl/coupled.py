@@ -330,12 +330,8 @@ def stage_inputs(inputs, n_steps, dt):
     """
     eps = 1e-9 * dt
     t = np.arange(n_steps) * dt
-    out = np.empty((n_steps, 3, 3))
-    for k, tk in enumerate(t):
-        out[k, 0] = inputs(tk + eps)
-        out[k, 1] = inputs(tk + 0.5 * dt)
-        out[k, 2] = inputs(tk + dt - eps)
-    return out
+    times = np.stack([t + eps, t + 0.5 * dt, t + dt - eps], axis=1).ravel()
+    return np.array([inputs(tt) for tt in times.tolist()], dtype=float).reshape(n_steps, 3, 3)
 
 
 def rk4_dt_limit(params: CraneParams, rigid_cable=False, trolley="force"):
@@ -527,12 +523,12 @@ class CoupledSimulator:
         cm = self.crane_model
         key = (cm.field.cache_key, cm.options,
                self.p_crane.size, self.moving_mass, self.m_move if self.moving_mass == "total" else None,
-               self.implicit, self.compile)
+               self.implicit, self.compile, self.coupling == "corrected")
         hit = _PASS_CACHE.get(key)
         if hit is None:
             hit = self._build_pass()
             _PASS_CACHE[key] = hit
-        self._pass_fn, self._in_sizes, self._out_sizes = hit
+        self._pass_fn, self._in_sizes, self._out_sizes, self._fused_fn = hit
         self._rhs_fn = cm.crane_rhs
 
     def _build_pass(self):
@@ -641,7 +637,22 @@ class CoupledSimulator:
         tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
         # common-subexpression elimination: ~12 % fewer instructions in the compiled pass
         flat = ca.Function(f"gantry_pass_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts)))])
-        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3]
+        # both passes of the corrected scheme in one call: the second pass needs only the
+        # moving element's rows of the first pass's Newmark solution,
+        # q1_e = y0_e + G_e c_e, a_new_e = a0 q1_e - hm_e (hm = a0 q + a2 v + a3 a)
+        pr = dict(zip(("xc", "G4", "y0e", "u0", "u1", "pf0", "pf1", "Ge", "pc", "P", "t0", "h", "dt", "a0", "a1"),
+                      parts))
+        out1 = fn(*parts)
+        c1 = out1[2 * nxc + 1:2 * nxc + 1 + ns]
+        G4p = pr["G4"]
+        hm_e = ca.mtimes(pr["P"][6, :], G4p).T
+        a_new = pr["a0"] * (pr["y0e"] + ca.mtimes(pr["Ge"], c1)) - hm_e
+        G4b = ca.vertcat(G4p[0:3, :], a_new.T)
+        parts2 = list(parts)
+        parts2[1] = G4b
+        flat2 = ca.Function(f"gantry_fused_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts2)))])
+        fused = native_vector(flat2, enabled=self.compile) if self.coupling == "corrected" else None
+        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused
 
     def static_state(self, x_T, xc0, u0=None):
         """Frame deflection under the crane at rest at ``x_T`` (fixed-point passes).
@@ -715,7 +726,7 @@ class CoupledSimulator:
             raise GantryError("inputs must be a function of time", field="inputs", value=type(inputs).__name__,
                               expected="inputs(t) -> (u0, f_z, f_h)")
         Ustage = stage_inputs(inputs, nst, dt)
-        Uin = np.array([np.asarray(inputs(t), dtype=float) for t in time])
+        Uin = np.array([inputs(t) for t in time.tolist()], dtype=float)
         if not (np.all(np.isfinite(Ustage)) and np.all(np.isfinite(Uin))):
             raise GantryError("the inputs are not finite", field="inputs", value="non-finite",
                               expected="finite drive values")
@@ -783,6 +794,9 @@ class CoupledSimulator:
 
         # views into the native call's input buffer, filled in place
         fn = self._pass_fn
+        fused = self._fused_fn if self.coupling == "corrected" else None
+        if fused is not None and hasattr(fused, "share_input") and hasattr(fn, "inbuf"):
+            fused.share_input(fn)
         vin = getattr(fn, "inbuf", None)
         if vin is None:
             vin = np.zeros(sum(self._in_sizes))
@@ -838,6 +852,34 @@ class CoupledSimulator:
                 r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
                 v_y0e[:] = y0[idx]
                 xc_prev = None
+                if fused is not None:
+                    # both passes in one call; a node crossing falls back to the per-pass path
+                    G4[:] = X[:, idx]
+                    o = fused(vin)
+                    if lo[e] <= o[ix] < hi[e]:
+                        xc1 = o[oc[0]:oc[1]].copy()
+                        q1 = y0 + Z[e] @ o[oc[3]:oc[4]]
+                        a_1 = a0c * q1 + r_a
+                        e1, it = e, 1
+                        its[k] = 2
+                        X[1] += a6 * X[2]
+                        X[1] += a7 * a_1
+                        X[0] = q1
+                        X[2] = a_1
+                        X[:, n] = 0.0
+                        xc = xc1
+                        crane[k, col_sl] = xc
+                        xdd_h[k] = o[oc[1] + ixd]
+                        drv_h[k] = o[oc[2]]
+                        outs[k] = q1[self.out_dofs]
+                        cf[k] = o[oc[4]:oc[5]]
+                        if energy:
+                            E_h[k] = self._energy(X, xc, e)
+                        if k % check_every == 0 or k == nst:
+                            self._check_state(xc, X, names, iphi, k, dt, crane, check_every)
+                            if bar is not None:
+                                bar.update(check_every)
+                        continue
                 for it in range(max_it):
                     G4[:] = X[:, idx]
                     o = fn(vin)
