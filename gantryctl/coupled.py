@@ -852,6 +852,7 @@ class CoupledSimulator:
                 r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
                 v_y0e[:] = y0[idx]
                 xc_prev = None
+                done = False
                 if fused is not None:
                     # both passes in one call; a node crossing falls back to the per-pass path
                     G4[:] = X[:, idx]
@@ -860,71 +861,53 @@ class CoupledSimulator:
                         xc1 = o[oc[0]:oc[1]].copy()
                         q1 = y0 + Z[e] @ o[oc[3]:oc[4]]
                         a_1 = a0c * q1 + r_a
-                        e1, it = e, 1
-                        its[k] = 2
-                        X[1] += a6 * X[2]
-                        X[1] += a7 * a_1
-                        X[0] = q1
-                        X[2] = a_1
-                        X[:, n] = 0.0
-                        xc = xc1
-                        crane[k, col_sl] = xc
-                        xdd_h[k] = o[oc[1] + ixd]
-                        drv_h[k] = o[oc[2]]
-                        outs[k] = q1[self.out_dofs]
-                        cf[k] = o[oc[4]:oc[5]]
-                        if energy:
-                            E_h[k] = self._energy(X, xc, e)
-                        if k % check_every == 0 or k == nst:
-                            self._check_state(xc, X, names, iphi, k, dt, crane, check_every)
-                            if bar is not None:
-                                bar.update(check_every)
-                        continue
-                for it in range(max_it):
-                    G4[:] = X[:, idx]
-                    o = fn(vin)
-                    e1 = e
-                    if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
-                        e1 = sup.locate(o[ix], k * dt)
-                        idx1 = nm.idx[e1]
-                        # split the crane step at the node: the FE curvature (u'', in the
-                        # centrifugal term u'' x_dot^2) jumps there; one step across it
-                        # would cost an O(dt) error per crossing
-                        xb = hi[e] if o[ix] >= hi[e] else lo[e]
-                        tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
-                        v_h[0] = tau
-                        o = fn(vin)  # first part on element e (only the crane state is used)
-                        v_xc[:] = o[oc[0]:oc[1]]
-                        G4[:] = X[:, idx1]
-                        v_y0e[:] = y0[idx1]
-                        load_element(e1)
-                        v_t0[0], v_h[0] = tau, dt - tau
+                        e1, it, done = e, 1, True
+                if not done:
+                    for it in range(max_it):
+                        G4[:] = X[:, idx]
                         o = fn(vin)
-                        # restore the buffer for a further pass, which starts again on e
-                        v_t0[0], v_h[0] = 0.0, dt
-                        v_xc[:] = xc
-                        load_element(e)
-                        v_y0e[:] = y0[idx]
-                    else:
-                        idx1 = idx
-                    xc1 = o[oc[0]:oc[1]].copy()
-                    q1 = y0 + Z[e1] @ o[oc[3]:oc[4]]
-                    a_1 = a0c * q1 + r_a
-                    if not iterated:
-                        break
-                    if not fixed:
-                        # converged when neither the crane state nor the frame displacement
-                        # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
-                        if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
-                                and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
+                        e1 = e
+                        if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
+                            e1 = sup.locate(o[ix], k * dt)
+                            idx1 = nm.idx[e1]
+                            # split the crane step at the node: the FE curvature (u'', in the
+                            # centrifugal term u'' x_dot^2) jumps there; one step across it
+                            # would cost an O(dt) error per crossing
+                            xb = hi[e] if o[ix] >= hi[e] else lo[e]
+                            tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
+                            v_h[0] = tau
+                            o = fn(vin)  # first part on element e (only the crane state is used)
+                            v_xc[:] = o[oc[0]:oc[1]]
+                            G4[:] = X[:, idx1]
+                            v_y0e[:] = y0[idx1]
+                            load_element(e1)
+                            v_t0[0], v_h[0] = tau, dt - tau
+                            o = fn(vin)
+                            # restore the buffer for a further pass, which starts again on e
+                            v_t0[0], v_h[0] = 0.0, dt
+                            v_xc[:] = xc
+                            load_element(e)
+                            v_y0e[:] = y0[idx]
+                        else:
+                            idx1 = idx
+                        xc1 = o[oc[0]:oc[1]].copy()
+                        q1 = y0 + Z[e1] @ o[oc[3]:oc[4]]
+                        a_1 = a0c * q1 + r_a
+                        if not iterated:
                             break
-                        xc_prev, q_prev = xc1, q1
-                    X[3] = a_1
-                else:
-                    if not fixed:
-                        raise SimulationError("the iterated coupling did not converge", field="coupling",
-                                              value=f"{self.max_iter} iterations at t = {k * dt:.4g} s",
-                                              expected="a smaller dt, or coupling='corrected'")
+                        if not fixed:
+                            # converged when neither the crane state nor the frame displacement
+                            # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
+                            if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
+                                    and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
+                                break
+                            xc_prev, q_prev = xc1, q1
+                        X[3] = a_1
+                    else:
+                        if not fixed:
+                            raise SimulationError("the iterated coupling did not converge", field="coupling",
+                                                  value=f"{self.max_iter} iterations at t = {k * dt:.4g} s",
+                                                  expected="a smaller dt, or coupling='corrected'")
                 its[k] = it + 1
                 X[1] += a6 * X[2]
                 X[1] += a7 * a_1
