@@ -138,7 +138,7 @@ def bench_case3(settings: Settings):
         Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=False).states[::int(round(grid / dt_f))]
         floor = _errors(plant, Xa, Xb)
         target = (max(e_base[0], floor[0]), max(e_base[1], floor[1]))
-        for method, dts in (("dop853", (0.02, 0.01, 0.008, 0.005, 0.004, 0.0025)),
+        for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
                             ("rk4", (0.002, 0.001, 0.0005, 0.00025))):
             t0 = time.perf_counter()
             plant.simulate(x0, inputs(dts[0])[:, :10], dt=dts[0], method=method, jit=True)

@@ -748,26 +748,40 @@ class _Core:
                 nudge = 1e-12 * (xb1 - xa0) * ca.if_else(x[self.n_q] >= 0, 1.0, -1.0)
                 g0 = gat(x[0] + nudge, p)
                 k1 = fe(x, u, p, g0)
-                x_full = rk(x, h, lambda xi: fe(xi, u, p, g0), k1)
-                xl, L = g0[0], g0[1]
+                # the two branches as Functions of (x, u, p, dt, k1, g0): a short-circuit
+                # ``ca.if_else`` on expressions would rebuild them from the symbolic
+                # primitives and evaluate the gather and the first stage again in the branch
+                k1s = MX.sym("k1", self.n_x)
+                g0s = MX.sym("g0", self.n_g)
+                full = ca.Function("full_step", [x, u, p, h, k1s, g0s],
+                                   [rk(x, h, lambda xi: fe(xi, u, p, g0s), k1s)])
+                xl, L = g0s[0], g0s[1]
                 xr = xl + L
-                xT, v, acc = x[0], x[self.n_q], k1[self.n_q]
+                xT, v, acc = x[0], x[self.n_q], k1s[self.n_q]
                 thr = 1e-9 * h
-                tr = ca.if_else(xr < xb1 - 1e-9 * L, _first_root(0.5 * acc, v, xT - xr, thr), ca.inf)
-                tl = ca.if_else(xl > xa0 + 1e-9 * L, _first_root(0.5 * acc, v, xT - xl, thr), ca.inf)
+
+                def crossing_time(xl, xr, L, acc):
+                    tr = ca.if_else(xr < xb1 - 1e-9 * L, _first_root(0.5 * acc, v, xT - xr, thr), ca.inf)
+                    tl = ca.if_else(xl > xa0 + 1e-9 * L, _first_root(0.5 * acc, v, xT - xl, thr), ca.inf)
+                    return tr, tl
+
+                tr, tl = crossing_time(xl, xr, L, acc)
                 tau = ca.fmin(tr, tl)
                 node = ca.if_else(tr <= tl, xr, xl)
                 pos = ca.if_else(tr <= tl, xr + 1e-9 * L, xl - 1e-9 * L)
                 ta = ca.fmin(tau, h)
                 # one Newton correction of the crossing time on the integrated trajectory
-                xa = rk(x, ta, lambda xi: fe(xi, u, p, g0), k1)
+                xa = rk(x, ta, lambda xi: fe(xi, u, p, g0s), k1s)
                 va = xa[self.n_q]
                 ta = ca.if_else(ca.fabs(va) * h > 1e-12 * L,
                                 ca.fmin(ca.fmax(ta - (xa[0] - node) / va, 0.0), h), ta)
-                xa = rk(x, ta, lambda xi: fe(xi, u, p, g0), k1)
+                xa = rk(x, ta, lambda xi: fe(xi, u, p, g0s), k1s)
                 g1 = gat(pos, p)
                 xb = rk(xa, h - ta, lambda xi: fe(xi, u, p, g1))
-                x_next = ca.if_else(tau < h, xb, x_full, True)
+                split = ca.Function("split_step", [x, u, p, h, k1s, g0s], [xb])
+                switch = ca.Function.if_else("crossing_switch", split, full)
+                tr0, tl0 = crossing_time(g0[0], g0[0] + g0[1], g0[1], k1[self.n_q])
+                x_next = switch(ca.fmin(tr0, tl0) < h, x, u, p, h, k1, g0)
             fun = ca.Function(f"{method}_step", [x, u, p, h], [x_next], ["x", "u", "p", "dt"], ["x_next"])
             self._integrators[key] = fun
             return fun
@@ -800,6 +814,40 @@ class _Core:
             fun = ca.Function(f"reduced_integrate_{key[0]}x{key[1]}_{method}", [X0, U, P, DT], [Xs],
                               ["x0", "U", "p", "dt"], ["X"])
             self._integrators[key] = fun
+            return fun
+
+    def integrator_fixed_p(self, n_steps, substeps, jit, method, p):
+        """``(x0, U, dt) -> X`` like :meth:`integrator` with the parameters ``p`` built in.
+
+        ``mapaccum`` maps every input, so :meth:`integrator` copies ``p`` (about 1.4k
+        numbers for 20 modes) into a matrix of ``n_steps`` columns on each call and each
+        step reads its own column; a constant stays in cache. Cached for the last few ``p``.
+        """
+        n = int(n_steps)
+        step = self.step(method, jit)
+        pv = np.ascontiguousarray(p, dtype=float).ravel()
+        key = (n, int(substeps), bool(jit), method, pv.tobytes())
+        with self._lock:
+            cache = self._integrators.setdefault("fixed_p", {})
+            fun = cache.get(key)
+            if fun is not None:
+                return fun
+            x = ca.MX.sym("x", self.n_x)
+            u = ca.MX.sym("u", 3)
+            dt = ca.MX.sym("dt")
+            pc = ca.DM(pv)
+            xk = x
+            for _ in range(int(substeps)):
+                xk = step(xk, u, pc, dt / substeps)
+            acc = ca.Function("sample", [x, u, dt], [xk]).mapaccum("acc", n)
+            X0 = ca.MX.sym("x0", self.n_x)
+            U = ca.MX.sym("U", 3, n)
+            DT = ca.MX.sym("dt")
+            fun = ca.Function(f"reduced_integrate_{n}x{int(substeps)}_{method}_p", [X0, U, DT],
+                              [acc(X0, U, ca.repmat(DT, 1, n))], ["x0", "U", "dt"], ["X"])
+            if len(cache) >= 8:
+                cache.pop(next(iter(cache)))
+            cache[key] = fun
             return fun
 
 
@@ -1489,13 +1537,14 @@ class ReducedPlant:
                                   expected=f"dt <= {lim:.4g} s with substeps={substeps} (or more substeps)")
         N = U.shape[1]
         chunk = _count("chunk", chunk, 1, 10**7)
+        substeps = _count("substeps", substeps, 1, 10**6)
         X = np.empty((N + 1, self.n_x))
         X[0] = x0
         k = 0
         xk = x0
         while k < N:
             m = min(chunk, N - k)
-            Xc = np.asarray(self.integrator(m, substeps, jit=jit, method=method)(xk, U[:, k:k + m], p, dt))
+            Xc = np.asarray(self.core.integrator_fixed_p(m, substeps, jit, method, p)(xk, U[:, k:k + m], dt))
             X[k + 1:k + 1 + m] = Xc.T
             xk = Xc[:, -1]
             if not np.all(np.isfinite(xk)):
