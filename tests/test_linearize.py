@@ -30,16 +30,6 @@ G = 9.81
 
 
 @pytest.fixture(scope="module")
-def frame():
-    return load_model("thesis_frame").frame
-
-
-@pytest.fixture(scope="module")
-def fe(frame):
-    return assemble(frame)
-
-
-@pytest.fixture(scope="module")
 def ch6():
     return load_crane_params(variant="chapter6")
 

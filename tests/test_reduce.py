@@ -27,16 +27,6 @@ CRANE = CraneParams(m_T=50.0, m_p=200.0, l_p=1.0, k=2.5e5, c_theta=1.5, c_phi=2.
 
 
 @pytest.fixture(scope="module")
-def frame():
-    return load_model("thesis_frame").frame
-
-
-@pytest.fixture(scope="module")
-def fe(frame):
-    return assemble(frame)
-
-
-@pytest.fixture(scope="module")
 def basis5(fe):
     return modal_basis(fe, 5, rayleigh_zeta=0.01)
 
