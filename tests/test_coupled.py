@@ -16,7 +16,7 @@ from gantryctl.cases import BangBang, Harmonic, run_crane
 from gantryctl.coupled import CoupledSimulator, DirectSupport, TopBeamSupport, rk4_dt_limit
 from gantryctl.eom import CraneParams, build_crane_model, direct_field, static_stretch
 from gantryctl.errors import GantryError, SimulationError
-from gantryctl.fe.assemble import assemble, static_solve
+from gantryctl.fe.assemble import assemble
 from gantryctl.io import load_model
 
 G = 9.81
@@ -134,15 +134,10 @@ def test_msd_spectra_pendulum_msd_and_second_harmonic():
 # ----------------------------------------------------------------------------------------
 # the thesis frame
 # ----------------------------------------------------------------------------------------
-def test_flexible_support_lowers_swing_frequency_as_quasi_static_theory_predicts(fem):
+def test_flexible_support_lowers_swing_frequency_as_quasi_static_theory_predicts(fem, cp_compliance):
     # a support of stiffness k_s lengthens the pendulum by m_p g / k_s (the support
     # follows the cable force quasi-statically: frame modes ~6.6 Hz >> 0.5 Hz)
-    fr = fem.frame
-    k = {}
-    for d in ("ux", "uz"):
-        F = np.zeros(fem.n_dofs)
-        F[fem.dof(fr.cp_node, d)] = 1e3
-        k[d] = 1e3 / static_solve(fem, F)[fem.dof(fr.cp_node, d)]
+    k = {d: 1.0 / c for d, c in cp_compliance.items()}
     crane = CraneParams(50.0, 1200.0, 1.0, math.inf)
     f_rigid = math.sqrt(G / 1.0) / (2 * math.pi)
     r = run_crane(fem, crane, theta0=math.radians(0.5), t_end=40.0, flexibility="frame", planar=True)

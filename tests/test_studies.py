@@ -30,18 +30,6 @@ def fem():
     return assemble(load_model("thesis_frame").frame)
 
 
-@pytest.fixture(scope="module")
-def support_compliance(fem):
-    """Quasi-static horizontal compliance of the top beam at c_p, x and z [m/N]."""
-    fr = fem.frame
-    out = {}
-    for d in ("ux", "uz"):
-        F = np.zeros(fem.n_dofs)
-        F[fem.dof(fr.cp_node, d)] = 1.0
-        out[d] = static_solve(fem, F)[fem.dof(fr.cp_node, d)]
-    return out
-
-
 def study(name, t_end, **kw):
     return run_study(name, t_end=t_end, **kw)
 
@@ -73,7 +61,7 @@ def _decreasing(a, rtol=0.0):
 # ----------------------------------------------------------------------------------------
 # case I: Table 5.5
 # ----------------------------------------------------------------------------------------
-def test_case1_flexible_models_swing_lower_than_rigid_cable_and_frame_lowest(flex1, support_compliance):
+def test_case1_flexible_models_swing_lower_than_rigid_cable_and_frame_lowest(flex1, cp_compliance):
     f = {r["label"]: (r["f_theta_hz"], r["f_phi_hz"]) for r in flex1}
     for i in (0, 1):  # theta and phi
         assert f["rigid"][i] > f["frame"][i] > f["cable"][i] > f["full"][i]
@@ -84,8 +72,8 @@ def test_case1_flexible_models_swing_lower_than_rigid_cable_and_frame_lowest(fle
     # support's horizontal give m_p g / k_s (frame modes >= 6.5 Hz, 13x the swing)
     crane = load_study("case1_flexibility").specs[0].crane
     stretch = crane.m_p * G / crane.k
-    lx = crane.m_p * G * support_compliance["ux"]
-    lz = crane.m_p * G * support_compliance["uz"]
+    lx = crane.m_p * G * cp_compliance["ux"]
+    lz = crane.m_p * G * cp_compliance["uz"]
     # (the cable: 1e-3, as the swing's centrifugal pull stretches it a further ~7e-4 m on
     # average at this amplitude; observed -5e-4)
     fr = f["rigid"][0]
@@ -116,7 +104,7 @@ def test_case1_frame_maxima_are_the_quasi_static_pull_of_the_swung_payload(flex1
 # ----------------------------------------------------------------------------------------
 # case I: Tables 5.6-5.9 and the damping / initial-swing studies
 # ----------------------------------------------------------------------------------------
-def test_case1_stiffer_cable_smaller_deviation_and_higher_frequency(k1, flex1, support_compliance):
+def test_case1_stiffer_cable_smaller_deviation_and_higher_frequency(k1, flex1, cp_compliance):
     k = _col(k1, "value")
     f = _col(k1, "f_theta_hz")
     assert np.all(np.diff(f) > 0) and np.all(np.diff(_col(k1, "f_phi_hz")) > 0)
@@ -128,7 +116,7 @@ def test_case1_stiffer_cable_smaller_deviation_and_higher_frequency(k1, flex1, s
     # two stiff cables; the soft one (stretch 0.47 m, bounce/swing ratio 1.77, near the
     # 2:1 internal resonance of the elastic pendulum) within 2 % (observed +1.1 %)
     fr = _col(k1, "f_theta_rigid_hz")[0]
-    lx = 1200.0 * G * support_compliance["ux"]
+    lx = 1200.0 * G * cp_compliance["ux"]
     pred = fr / np.sqrt(1.0 + 1200.0 * G / k + lx)
     assert f[1:] == pytest.approx(pred[1:], rel=2e-3)
     assert f[0] == pytest.approx(pred[0], rel=2e-2)
