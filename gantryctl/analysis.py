@@ -11,6 +11,11 @@ window's scalloping loss at that offset.
 
 DAF follows the thesis (Sec. 5.6, after ref. [44]): the absolute maximum dynamic
 displacement over the absolute maximum static displacement, per direction.
+
+Transfer metrics (:func:`transfer_metrics`, :class:`TransferMetrics`) summarise a
+closed-loop trolley transfer from plain arrays; their exact definitions, including the
+thesis' "steady-state swing error" (the residual swing amplitude from the pendulum's
+energy after the trolley has arrived), are in ``docs/metrics.md``.
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ import numpy as np
 
 from .errors import GantryError, check_positive
 
-__all__ = ["Peak", "spectrum", "dominant_frequencies", "peak_frequency", "daf", "summarize"]
+__all__ = ["Peak", "spectrum", "dominant_frequencies", "peak_frequency", "daf", "summarize",
+           "TransferMetrics", "transfer_metrics", "format_metrics_table"]
 
 
 @dataclass(frozen=True)
@@ -257,3 +263,375 @@ def summarize(result, *, n_freq=3, fmax=None):
             out["dominant_hz"][d] = []
     out["seconds"] = result.meta.get("seconds")
     return out
+
+
+# --------------------------------------------------------------------------------------
+# Transfer metrics of a closed-loop run
+# --------------------------------------------------------------------------------------
+
+#: Order, label and unit of the fields shown by :func:`format_metrics_table`.
+_TABLE_ROWS = (
+    ("arrived", "arrived", ""),
+    ("transfer_time_s", "transfer time", "s"),
+    ("position_time_s", "position settling time", "s"),
+    ("peak_swing_deg", "peak swing", "deg"),
+    ("residual_swing_deg", "steady-state swing error", "deg"),
+    ("overshoot_m", "position overshoot", "m"),
+    ("final_position_error_m", "final position error", "m"),
+    ("peak_speed_ms", "peak trolley speed", "m/s"),
+    ("peak_accel_ms2", "peak trolley acceleration", "m/s^2"),
+    ("peak_force_N", "peak drive force", "N"),
+    ("control_effort", "control effort int u^2 dt", "u^2 s"),
+    ("peak_cp_m", "peak c_p displacement", "m"),
+    ("cp_daf", "c_p DAF", "-"),
+)
+
+
+@dataclass(frozen=True)
+class TransferMetrics:
+    """Metrics of one trolley transfer, as defined in ``docs/metrics.md``.
+
+    A metric whose input signal was not given is NaN (``None`` in :meth:`to_dict`).
+
+    Attributes
+    ----------
+    arrived : bool
+        True if, from some time on to the end of the record, ``|x_T - target| <= pos_tol``
+        and the swing amplitude (``sqrt(theta^2 + (theta_dot / omega)^2)``, or ``|theta|``
+        without omega) ``< swing_tol`` both hold.
+    transfer_time_s : float
+        The first such time [s], measured from the first sample and interpolated linearly
+        between samples; NaN if not ``arrived``.
+    position_time_s : float
+        The first time [s] (from the first sample, interpolated) after which
+        ``|x_T - target| <= pos_tol`` to the end of the record, whatever the swing; NaN
+        if the trolley is outside the band at the end. It opens the residual window.
+    peak_swing_deg : float
+        ``max |theta|`` over the record [deg].
+    residual_swing_deg : float
+        The thesis' "steady-state swing error" [deg]: the largest free-oscillation
+        amplitude ``sqrt(theta^2 + (theta_dot / omega)^2)`` over the samples at or after
+        ``position_time_s``; NaN if the trolley never settles in position.
+    residual_method : str
+        How ``residual_swing_deg`` was obtained: ``"energy"`` (theta_dot given),
+        ``"energy-gradient"`` (theta_dot from second-order differences of theta) or
+        ``"peak"`` (no omega: ``max |theta|`` over the window, a sampled lower bound).
+    overshoot_m : float
+        ``max(0, max d (x_T - target))`` [m] with ``d`` the direction of travel
+        ``sign(target - x_start)``; ``max |x_T - target|`` for a zero-length move.
+    final_position_error_m : float
+        ``x_T[-1] - target`` [m] (signed).
+    peak_speed_ms : float
+        ``max |x_T_dot|`` [m/s].
+    peak_accel_ms2 : float
+        ``max |x_T_ddot|`` [m/s^2] (from second-order differences of x_T_dot when
+        x_T_ddot is not given).
+    peak_force_N : float
+        ``max |f|`` [N] of the drive force.
+    control_effort : float
+        ``int u^2 dt`` by the trapezoidal rule, summed over the inputs [u^2 s, e.g.
+        N^2 s for ``f_x``].
+    peak_cp_m : float
+        ``max |cp|`` [m] of the dynamic c_p displacement (one direction).
+    cp_daf : float
+        :func:`daf` of ``cp`` against ``cp_static`` [-]: ``max |cp| / max |cp_static|``
+        (``inf`` if the static one is zero and the dynamic is not).
+    target_m : float
+        Target trolley position [m].
+    pos_tol_m : float
+        Position tolerance used [m].
+    swing_tol_deg : float
+        Swing tolerance used [deg].
+    """
+
+    arrived: bool
+    transfer_time_s: float
+    position_time_s: float
+    peak_swing_deg: float
+    residual_swing_deg: float
+    residual_method: str
+    overshoot_m: float
+    final_position_error_m: float
+    peak_speed_ms: float
+    peak_accel_ms2: float
+    peak_force_N: float
+    control_effort: float
+    peak_cp_m: float
+    cp_daf: float
+    target_m: float
+    pos_tol_m: float
+    swing_tol_deg: float
+
+    def to_dict(self):
+        """JSON-ready dict: floats, with NaN and inf as ``None``; ``arrived`` a bool.
+
+        Returns
+        -------
+        dict
+            One key per attribute (``transfer_time_s``, ``residual_swing_deg``, ...).
+        """
+        out = {}
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)):
+                out[name] = bool(v)
+            elif isinstance(v, str):
+                out[name] = v
+            else:
+                out[name] = _json_number(v)
+        return out
+
+
+def _series(name, value, n=None):
+    arr = np.asarray(value, dtype=float) if value is not None else None
+    if arr is None or arr.ndim != 1:
+        raise GantryError("must be a 1-D array", field=name, value=None if arr is None else arr.shape,
+                          expected="shape (n,)" if n is None else f"shape ({n},)")
+    if n is not None and arr.size != n:
+        raise GantryError("has the wrong length", field=name, value=arr.size, expected=f"{n} samples, like time")
+    if not np.all(np.isfinite(arr)):
+        i = int(np.argmax(~np.isfinite(arr)))
+        raise GantryError("contains non-finite values", field=name, value=float(arr[i]),
+                          expected=f"finite numbers (first bad index {i})")
+    return arr
+
+
+def _finite_number(name, value, unit):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field=name, value=value, expected=f"a finite number [{unit}]") from None
+    if not math.isfinite(v):
+        raise GantryError("must be finite", field=name, value=value, expected=f"a finite number [{unit}]")
+    return v
+
+
+def _settling_time(t, e, tol, strict):
+    """First time from which ``|e| <= tol`` (``< tol`` if strict) holds to the end.
+
+    Linear interpolation of ``e`` between the last failing sample and the next one;
+    ``t[0]`` if no sample fails, NaN if the last one does.
+    """
+    bad = np.abs(e) >= tol if strict else np.abs(e) > tol
+    if bad[-1]:
+        return float("nan")
+    if not bad.any():
+        return float(t[0])
+    j = int(np.flatnonzero(bad)[-1])
+    s = math.copysign(tol, e[j])
+    # |e_j| > tol >= |e_{j+1}|, so e crosses s*tol once between the two samples
+    frac = (e[j] - s) / (e[j] - e[j + 1])
+    return float(t[j] + min(max(frac, 0.0), 1.0) * (t[j + 1] - t[j]))
+
+
+def transfer_metrics(time, x_T, theta, *, target=None, x_start=None, theta_dot=None, x_T_dot=None,
+                     x_T_ddot=None, force=None, u=None, cp=None, cp_static=None, omega=None,
+                     pos_tol=0.01, swing_tol_deg=0.1):
+    """Transfer metrics of a trolley move from plain arrays (any simulator's result).
+
+    Definitions in ``docs/metrics.md`` and :class:`TransferMetrics`. Every array has
+    one sample per entry of ``time``.
+
+    Parameters
+    ----------
+    time : array_like, shape (n,)
+        Sample times [s], strictly increasing, n >= 2 (need not be uniform).
+    x_T : array_like, shape (n,)
+        Trolley position [m].
+    theta : array_like, shape (n,)
+        In-plane swing angle [rad].
+    target : float
+        Target trolley position [m] (required).
+    x_start : float, optional
+        Start position [m] fixing the direction of travel; ``x_T[0]`` by default.
+    theta_dot : array_like, shape (n,), optional
+        Swing rate [rad/s]; without it the residual amplitude uses second-order
+        differences of ``theta``.
+    x_T_dot : array_like, shape (n,), optional
+        Trolley velocity [m/s].
+    x_T_ddot : array_like, shape (n,), optional
+        Trolley acceleration [m/s^2].
+    force : array_like, shape (n,), optional
+        Drive force on the trolley [N].
+    u : array_like, shape (n,) or (n, m), optional
+        Controller input(s) for the control effort (held values as logged).
+    cp : array_like, shape (n,), optional
+        Dynamic displacement of c_p in one direction [m].
+    cp_static : float or array_like, shape (n,), optional
+        Static displacement of c_p in the same direction [m] (its history along the
+        travel, or its peak) for the DAF; needs ``cp``.
+    omega : float, optional
+        Free swing frequency [rad/s] of the arrived crane, e.g. ``sqrt(g / l)`` for a
+        trolley held in place, ``sqrt(g / l (1 + m_p / m_T))`` for a free one. Without
+        it the residual swing is ``max |theta|`` over the window (``"peak"``).
+    pos_tol : float
+        Position tolerance [m] (> 0).
+    swing_tol_deg : float
+        Swing tolerance [deg] (> 0) on the swing amplitude (on ``|theta|`` without
+        ``omega``).
+
+    Returns
+    -------
+    TransferMetrics
+
+    Raises
+    ------
+    GantryError
+        Missing target, arrays of the wrong shape or length, non-finite samples, time
+        not strictly increasing, non-positive tolerances or omega.
+    """
+    t = _series("time", time)
+    n = t.size
+    if n < 2:
+        raise GantryError("need at least 2 samples", field="time", value=n, expected=">= 2 samples")
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        i = int(np.argmax(~(dt > 0)))
+        raise GantryError("must be strictly increasing", field="time", value=(float(t[i]), float(t[i + 1])),
+                          expected=f"time[{i + 1}] > time[{i}]")
+    x = _series("x_T", x_T, n)
+    th = _series("theta", theta, n)
+    if target is None:
+        raise GantryError("target position is required", field="target", value=None,
+                          expected="a finite number [m]")
+    target = _finite_number("target", target, "m")
+    x0 = float(x[0]) if x_start is None else _finite_number("x_start", x_start, "m")
+    pos_tol = check_positive("pos_tol", pos_tol, unit="m")
+    swing_tol_deg = check_positive("swing_tol_deg", swing_tol_deg, unit="deg")
+    swing_tol = math.radians(swing_tol_deg)
+    if omega is not None:
+        omega = check_positive("omega", omega, unit="rad/s")
+    thd = None if theta_dot is None else _series("theta_dot", theta_dot, n)
+    v = None if x_T_dot is None else _series("x_T_dot", x_T_dot, n)
+    a = None if x_T_ddot is None else _series("x_T_ddot", x_T_ddot, n)
+    f = None if force is None else _series("force", force, n)
+    if u is not None:
+        uu = np.asarray(u, dtype=float)
+        if uu.ndim == 2:
+            cols = [_series(f"u[:, {k}]", uu[:, k], n) for k in range(uu.shape[1])]
+            uu = np.column_stack(cols) if cols else np.zeros((n, 0))
+        else:
+            uu = _series("u", uu, n)
+    if cp_static is not None and cp is None:
+        raise GantryError("cp_static needs the dynamic cp", field="cp", value=None,
+                          expected="an array of shape (n,) when cp_static is given")
+    c = None if cp is None else _series("cp", cp, n)
+    cs = None
+    if cp_static is not None:
+        cs = np.asarray(cp_static, dtype=float)
+        cs = np.array([_finite_number("cp_static", cs, "m")]) if cs.ndim == 0 else _series("cp_static", cs, n)
+
+    nan = float("nan")
+    if omega is None:
+        method = "peak"
+        amp = np.abs(th)
+    else:
+        if thd is None:
+            method = "energy-gradient"
+            rate = np.gradient(th, t, edge_order=2) if n >= 3 else np.gradient(th, t)
+        else:
+            method = "energy"
+            rate = thd
+        amp = np.hypot(th, rate / omega)
+    t_pos = _settling_time(t, x - target, pos_tol, strict=False)
+    # the swing test uses the amplitude, not |theta|: with |theta| a record that happens to
+    # end near a zero crossing of an undamped swing would count as arrived
+    t_swing = _settling_time(t, amp, swing_tol, strict=True)
+    arrived = bool(math.isfinite(t_pos) and math.isfinite(t_swing))
+    transfer = max(t_pos, t_swing) - t[0] if arrived else nan
+    if math.isfinite(t_pos):
+        window = t >= t_pos - 1e-12 * max(1.0, abs(t_pos))
+        residual = math.degrees(float(np.max(amp[window])))
+    else:
+        residual = nan
+
+    direction = np.sign(target - x0)
+    over = float(np.max(np.abs(x - target))) if direction == 0 else max(0.0, float(np.max(direction * (x - target))))
+
+    if a is None and v is not None:
+        a = np.gradient(v, t, edge_order=2) if n >= 3 else np.gradient(v, t)
+    if u is None:
+        effort = nan
+    else:
+        u2 = uu ** 2 if uu.ndim == 1 else np.sum(uu ** 2, axis=1)
+        effort = float(np.sum(0.5 * (u2[1:] + u2[:-1]) * dt))
+    peak_cp = nan if c is None else float(np.max(np.abs(c)))
+    cp_daf = nan if cs is None else float(daf(c, cs))
+
+    return TransferMetrics(
+        arrived=arrived,
+        transfer_time_s=float(transfer),
+        position_time_s=float(t_pos - t[0]) if math.isfinite(t_pos) else nan,
+        peak_swing_deg=math.degrees(float(np.max(np.abs(th)))),
+        residual_swing_deg=residual,
+        residual_method=method,
+        overshoot_m=over,
+        final_position_error_m=float(x[-1] - target),
+        peak_speed_ms=nan if v is None else float(np.max(np.abs(v))),
+        peak_accel_ms2=nan if a is None else float(np.max(np.abs(a))),
+        peak_force_N=nan if f is None else float(np.max(np.abs(f))),
+        control_effort=effort,
+        peak_cp_m=peak_cp,
+        cp_daf=cp_daf,
+        target_m=target,
+        pos_tol_m=pos_tol,
+        swing_tol_deg=swing_tol_deg,
+    )
+
+
+def _cell(v):
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    v = float(v)
+    if math.isnan(v):
+        return "-"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.4g}"
+
+
+def format_metrics_table(rows, markdown=False):
+    """A text table comparing runs, laid out like the thesis' Table 6.4.
+
+    One line per metric (with its unit), one column per run; NaN (a metric whose signal
+    was not given, or a run that never arrived) is shown as ``-``.
+
+    Parameters
+    ----------
+    rows : dict of str to TransferMetrics
+        Runs by label (e.g. ``{"ZVDD": m1, "FLC": m2, "PID": m3}``), in column order.
+    markdown : bool
+        A Markdown pipe table instead of aligned plain text.
+
+    Returns
+    -------
+    str
+        The table, lines separated by ``"\\n"``, no trailing newline.
+
+    Raises
+    ------
+    GantryError
+        ``rows`` is empty or holds something else than TransferMetrics.
+    """
+    if not isinstance(rows, dict) or not rows:
+        raise GantryError("need at least one run", field="rows", value=type(rows).__name__ if not isinstance(rows, dict) else 0,
+                          expected="a non-empty dict label -> TransferMetrics")
+    for label, m in rows.items():
+        if not isinstance(m, TransferMetrics):
+            raise GantryError("is not a TransferMetrics", field=f"rows[{label!r}]", value=type(m).__name__,
+                              expected="TransferMetrics (from transfer_metrics)")
+    header = ["metric"] + [str(k) for k in rows]
+    body = []
+    for name, text, unit in _TABLE_ROWS:
+        body.append([f"{text} [{unit}]" if unit else text] + [_cell(getattr(m, name)) for m in rows.values()])
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(["---"] * len(header)) + " |"]
+        lines += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(lines)
+    widths = [max(len(r[k]) for r in [header] + body) for k in range(len(header))]
+
+    def fmt(r):
+        return "  ".join([r[0].ljust(widths[0])] + [c.rjust(w) for c, w in zip(r[1:], widths[1:])]).rstrip()
+
+    lines = [fmt(header), "  ".join("-" * w for w in widths)] + [fmt(r) for r in body]
+    return "\n".join(lines)
