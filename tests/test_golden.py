@@ -1,0 +1,93 @@
+"""Golden trajectories: today's physics, kept through refactors of the simulation layer.
+
+Each ``tests/golden/<name>.npz`` was recorded by ``python tests/golden/make_golden.py``. How a
+run is made lives in ONE place, ``CASES`` in that script; this test re-runs each case with
+the parameters stored in its file and compares every signal.
+
+Tolerance: for each signal ``s`` (an array over time, possibly several columns of one unit)
+
+    max|s_new - s_old| <= 1e-9 * max(scale, 1e-12),
+
+where ``scale`` is the max-abs of ``s_old`` over the whole signal, or over its group in
+``SCALE_GROUPS`` (theta with phi, theta_dot with phi_dot) within the same run; the floor
+1e-12 (SI units) only matters for signals that are exactly zero. Shapes must match exactly.
+
+After a redesign, update the case functions in ``make_golden.py`` to the new API; never
+regenerate the ``.npz`` files to make this test pass. A deliberate physics change is listed
+in ``DELIBERATE_CHANGES`` below with its reason (see tests/golden/README.md).
+"""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+
+
+def _load_make_golden():
+    name = "gantryctl_tests_make_golden"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, GOLDEN / "make_golden.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+mg = _load_make_golden()
+
+#: Deliberate physics changes: {case name: {signal name (or "*"): "reason"}}; such signals are
+#: not compared. Empty: today's code reproduces every golden file.
+DELIBERATE_CHANGES: dict = {}
+
+FILES = sorted(p.stem for p in GOLDEN.glob("*.npz"))
+
+
+def test_every_case_has_a_file_and_back():
+    assert sorted(mg.CASES) == FILES, "golden files and make_golden.CASES differ"
+
+
+def _scales(old):
+    """The tolerance scale of each signal: its max-abs, or its group's within the run."""
+    mx = {k: float(np.max(np.abs(v))) if v.size else 0.0 for k, v in old.items()}
+    sc = dict(mx)
+    for k in old:
+        run, _, base = k.rpartition("/")
+        pre = f"{run}/" if run else ""
+        for grp in mg.SCALE_GROUPS:
+            if base in grp:
+                sc[k] = max(mx.get(pre + g, 0.0) for g in grp)
+    return {k: max(v, mg.SCALE_FLOOR) for k, v in sc.items()}
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_golden(name):
+    meta, old = mg.read(GOLDEN / f"{name}.npz")
+    assert meta["case"] == name
+    c = mg.CASES[name]
+    assert meta["params"] == c.params, "CASES parameters differ from the recorded ones"
+    assert meta["every"] == c.every
+    new = mg.evaluate(c, meta["params"])
+    skip = DELIBERATE_CHANGES.get(name, {})
+    if "*" in skip:
+        pytest.skip(f"deliberate change: {skip['*']}")
+    missing = sorted(set(old) - set(new) - set(skip))
+    assert not missing, f"signals no longer produced: {missing}"
+    scales = _scales(old)
+    bad = []
+    for k, a in old.items():
+        if k in skip:
+            continue
+        b = np.asarray(new[k], dtype=np.float64)
+        if b.shape != a.shape:
+            bad.append(f"{k}: shape {b.shape} != {a.shape}")
+            continue
+        err = float(np.max(np.abs(b - a))) if a.size else 0.0
+        tol = mg.RTOL * scales[k]
+        if not err <= tol:  # also catches NaN
+            bad.append(f"{k}: max|diff| = {err:.3e} > {tol:.3e} (scale {scales[k]:.3e})")
+    assert not bad, f"{name}: {len(bad)} signal(s) differ:\n  " + "\n  ".join(bad)
