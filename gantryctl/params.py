@@ -12,7 +12,8 @@ import numpy as np
 
 from .errors import GantryError, check_nonnegative, check_positive
 
-__all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS"]
+__all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS", "Drive", "DRIVE_INPUTS", "Initial",
+           "FRAME_STARTS"]
 
 #: Node DOF names in their order.
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
@@ -337,3 +338,125 @@ class Frame:
         p = self.element_props()
         return float(np.sum(p["rho"] * p["A"] * self.lengths) + self.point_masses.sum())
 
+
+
+#: Drive kinds and the name of their command input.
+DRIVE_INPUTS = {"force": "f_x", "acceleration": "a_x", "velocity": "v_x"}
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The trolley drive: which command it takes and its limits (see :mod:`gantryctl.drives`).
+
+    Parameters
+    ----------
+    kind : {"force", "acceleration", "velocity"}
+        Command: the drive force ``f_x`` [N] (the thesis' input), a trolley acceleration
+        ``a_x`` [m/s^2] or a trolley velocity ``v_x`` [m/s].
+    a_max : float, optional
+        Acceleration limit [m/s^2], > 0 (``inf``: none). Acceleration and velocity drives.
+    v_max : float, optional
+        Speed limit [m/s], > 0 (``inf``: none). Acceleration and velocity drives.
+    f_max : float, optional
+        Force limit [N], > 0 (``inf``: none). Force drive.
+    tau : float, optional
+        Time constant of the speed loop of a velocity drive [s], >= 0 (0: the command is
+        reached within one step, as far as ``a_max`` allows).
+    """
+
+    kind: str = "force"
+    a_max: float = float("inf")
+    v_max: float = float("inf")
+    f_max: float = float("inf")
+    tau: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in DRIVE_INPUTS:
+            raise GantryError("unknown drive kind", field="drive.kind", value=self.kind,
+                              expected=", ".join(DRIVE_INPUTS))
+        for name in ("a_max", "v_max", "f_max"):
+            v = getattr(self, name)
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise GantryError("must be a number", field=f"drive.{name}", value=v, expected="> 0") from None
+            if not fv > 0.0:  # also catches NaN
+                raise GantryError("a drive limit must be positive", field=f"drive.{name}", value=v,
+                                  expected="> 0 (inf for none)")
+            object.__setattr__(self, name, fv)
+        object.__setattr__(self, "tau", check_nonnegative("drive.tau", self.tau, unit="s"))
+        if self.kind == "force" and (self.a_max != float("inf") or self.v_max != float("inf")):
+            raise GantryError("a force drive cannot limit acceleration or speed directly", field="drive.a_max",
+                              value=(self.a_max, self.v_max),
+                              expected="inf (use an acceleration or velocity drive, or f_max)")
+        if self.kind != "force" and self.f_max != float("inf"):
+            raise GantryError("f_max limits a force drive only", field="drive.f_max", value=self.f_max,
+                              expected="inf for an acceleration or velocity drive")
+
+    @property
+    def input_name(self):
+        """Name of the command input (``f_x``, ``a_x`` or ``v_x``)."""
+        return DRIVE_INPUTS[self.kind]
+
+
+#: Initial frame states of cases I/III (see :class:`Initial`).
+FRAME_STARTS = ("static", "static_vertical", "rest")
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial state of the crane on its frame.
+
+    Parameters
+    ----------
+    x_T : float
+        Trolley position along the top beam [m].
+    theta, phi : float, optional
+        Swing angles [rad] (at rest).
+    delta : float or "static", optional
+        Cable stretch [m]; ``"static"`` is ``m_p g / k``.
+    x_T_dot : float, optional
+        Trolley velocity [m/s].
+    frame : {"static", "static_vertical", "rest"}, optional
+        Frame start: deflected under the swung payload at rest (``"static"``, the thesis'
+        cases I/III), under the hanging weight only (``"static_vertical"``), or undeformed
+        (``"rest"``). The rigid simulator ignores it.
+    """
+
+    x_T: float
+    theta: float = 0.0
+    phi: float = 0.0
+    delta: object = "static"
+    x_T_dot: float = 0.0
+    frame: str = "static"
+
+    def __post_init__(self):
+        import math
+
+        for name in ("x_T", "theta", "phi", "x_T_dot"):
+            v = getattr(self, name)
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise GantryError("must be a number", field=f"initial.{name}", value=v) from None
+            if not math.isfinite(fv):
+                raise GantryError("must be finite", field=f"initial.{name}", value=v)
+            object.__setattr__(self, name, fv)
+        if not abs(self.theta) < math.pi / 2:
+            raise GantryError("initial in-plane swing out of range", field="initial.theta", value=self.theta,
+                              expected="|theta| < pi/2 rad")
+        if not abs(self.phi) < math.radians(85.0):
+            raise GantryError("initial out-of-plane swing near the spherical-coordinate singularity",
+                              field="initial.phi", value=self.phi, expected="|phi| < 85 deg")
+        if self.delta != "static":
+            try:
+                d = float(self.delta)
+            except (TypeError, ValueError):
+                raise GantryError("must be a number or 'static'", field="initial.delta", value=self.delta,
+                                  expected="a stretch [m] or 'static'") from None
+            if not math.isfinite(d):
+                raise GantryError("must be finite", field="initial.delta", value=self.delta)
+            object.__setattr__(self, "delta", d)
+        if self.frame not in FRAME_STARTS:
+            raise GantryError("unknown initial frame state", field="initial.frame", value=self.frame,
+                              expected=", ".join(FRAME_STARTS))
