@@ -717,7 +717,6 @@ class CoupledSimulator:
         if t_end < self.dt:
             raise GantryError("end time shorter than one step", field="t_end", value=t_end,
                               expected=f">= dt = {self.dt}")
-        cm, nm, sup = self.crane_model, self.nm, self.support
         nst = int(round(t_end / self.dt))
         dt = self.dt
         time = np.arange(nst + 1) * dt
@@ -730,210 +729,43 @@ class CoupledSimulator:
         if not (np.all(np.isfinite(Ustage)) and np.all(np.isfinite(Uin))):
             raise GantryError("the inputs are not finite", field="inputs", value="non-finite",
                               expected="finite drive values")
-        xc = np.asarray(xc0, dtype=float).ravel().copy()
-        if xc.size != cm.n_xc or not np.all(np.isfinite(xc)):
-            raise GantryError("wrong or non-finite crane state", field="xc0", value=xc.size,
-                              expected=f"{cm.n_xc} finite values: {', '.join(cm.crane_state_names)}")
-        names = cm.crane_state_names
-        col = [CraneRun.CRANE_NAMES.index(nm_) for nm_ in names]
-        ix = names.index("x_T")
-        iphi = names.index("phi") if "phi" in names else None
-        if iphi is not None:
-            self._check_phi(xc[iphi], 0.0)
-        e = sup.locate(xc[ix], 0.0)
-        n, n1 = self.n, self.n + 1
-        X = np.zeros((4, n1))  # rows q, v, a, a_new; entry n is the dummy slot (always 0)
-        X[0, :n] = self.static_state(xc[ix], xc, Uin[0]) if q0 is None else np.asarray(q0, float)
-        if v0 is not None:
-            X[1, :n] = np.asarray(v0, float)
-        pc = self.p_crane
-        a0c, a1c, a2, a3, a4, a5, a6, a7 = nm.a
-        beta = nm.beta
-        # Gathered element rows X[:, idx] = (q, v, a, a_new) map to the pass inputs by P:
-        # (s, sd, sdd_step) at t: sdd_step = a (thesis) or the step's mean acceleration
-        # (iterated, exact for beta = 1/4); (s1, sd1, sdd1) Newmark-predicted at t1;
-        # (hm, hc) = (a0 q + a2 v + a3 a, a1 q + a4 v + a5 a) at t for the effective load
-        iterated = self.coupling != "thesis"
-        fixed = self.coupling == "corrected"
-        P = np.array([[1, 0, 0, 0], [0, 1, 0, 0],
-                      [0, 0, 0.5, 0.5] if iterated else [0, 0, 1, 0],
-                      [1, dt, dt * dt * (0.5 - beta), dt * dt * beta],
-                      [0, 1, a6, a7],
-                      [0, 0, 0, 1],
-                      [a0c, a2, a3, 0],
-                      [a1c, a4, a5, 0]], float)
-        ixd = names.index("x_T_dot")
-        # initial acceleration (Eq. 61) from the equations of motion at t = 0
-        idx = nm.idx[e]
-        G = X[:, idx]
-        pf = sup.params(e)
-        xcd0, f_s0, drive0 = (np.asarray(o).ravel() for o in
-                              self._rhs_fn(xc, G[0], G[1], G[2], Uin[0], np.concatenate([pc, pf])))
-        N, dN, ddN = sup.shapes(e, xc[ix])
-        m = self.m_move
-        Vm, Vc, Vk = m * N, 2 * m * xc[ixd] * dN, m * (xc[ixd] ** 2 * ddN + xcd0[ixd] * dN)
-        F0 = nm.pad(self.F_ext if structure_load is None
-                    else self.F_ext + np.asarray(structure_load(0.0), dtype=float))
-        F0[idx] += f_s0 + N.T @ (Vc @ G[1] + Vk @ G[0])
-        X[2, :n] = nm.initial_acceleration(X[0, :n], X[1, :n], F0[:n], e, N.T, Vm, Vc, Vk)
-
-        n_out = len(self.out_dofs)
-        crane = np.zeros((nst + 1, 8))
-        xdd_h = np.zeros(nst + 1)
-        drv_h = np.zeros(nst + 1)
-        outs = np.zeros((nst + 1, n_out))
-        cf = np.zeros((nst + 1, 3))
-        its = np.ones(nst + 1, dtype=int)
-        crane[0, col] = xc
-        E_h = np.zeros(nst + 1) if energy else None
-        if energy:
-            E_h[0] = self._energy(X, xc, e)
-        xdd_h[0], drv_h[0] = xcd0[ixd], float(drive0[0])
-        outs[0] = X[0, self.out_dofs]
-        cf[0] = np.linalg.lstsq(N.T, f_s0, rcond=None)[0]
-
-        # views into the native call's input buffer, filled in place
-        fn = self._pass_fn
-        fused = self._fused_fn if self.coupling == "corrected" else None
-        if fused is not None and hasattr(fused, "share_input") and hasattr(fn, "inbuf"):
-            fused.share_input(fn)
-        vin = getattr(fn, "inbuf", None)
-        if vin is None:
-            vin = np.zeros(sum(self._in_sizes))
-        cuts = np.cumsum([0] + self._in_sizes)
-        (v_xc, v_G4, v_y0e, v_u0, v_u1, v_pf0, v_pf1, v_Ge, v_pc, v_P, v_t0, v_h, v_dt, v_a0, v_a1) = (
-            vin[cuts[i]:cuts[i + 1]] for i in range(15))
-        ns = sup.n_s
-        v_pc[:] = pc
-        v_P[:] = P.ravel(order="F")
-        v_t0[0], v_h[0], v_dt[0], v_a0[0], v_a1[0] = 0.0, dt, dt, a0c, a1c
-        G4 = v_G4.reshape(ns, 4).T  # column-major (4 x ns) view: G4[r] is row r
-        oc = np.cumsum([0] + self._out_sizes)
-        Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
-        F_base = nm.pad(self.F_ext)
-        S, solve, Z, Gm = nm.S, nm.solve_padded, nm.Z, nm.G
-        AS = nm.AS
-        yF = solve(F_base)
-        lo, hi = sup.x_nodes_lo, sup.x_nodes_hi
-        lo, hi = [float(v) for v in lo], [float(v) for v in hi]
+        st = self.start(xc0, Uin[0], q0=q0, v0=v0, structure_load=structure_load)
+        rec = _CraneRecord(self, st, nst, energy)
         Ust9 = np.ascontiguousarray(Ustage.reshape(nst, 9))
-        col_sl = slice(0, 8) if list(col) == list(range(8)) else col
-        max_it = {"thesis": 1, "corrected": 2}.get(self.coupling, self.max_iter)
-        tol = self.tol if not fixed else -1.0
-        check_every = 50
         bar = _progress(progress, nst)
-
-        def load_element(el):
-            v_pf0[:] = sup.params(el)
-            v_pf1[:] = v_pf0
-            v_Ge[:] = Gm[el].ravel(order="F")
-
         try:
-            loaded = -1  # element whose parameters and Woodbury block sit in the input buffer
             for k in range(1, nst + 1):
-                v_u0[:] = Ust9[k - 1]  # column-major (3 x 3): stage-major rows
-                v_u1[:] = Uin[k]
-                X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
-                idx = nm.idx[e]
-                if loaded != e:
-                    load_element(e)
-                    loaded = e
-                v_xc[:] = xc
-                # the constant-matrix part of the effective load and its solution, once a
-                # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
-                if structure_load is not None:
-                    F_base[:n] = self.F_ext + np.asarray(structure_load(k * dt), dtype=float)
-                    yF = solve(F_base)
-                H = Hm @ X[:3]
-                if AS is not None:
-                    y0 = yF + AS @ H.ravel()[:AS.shape[1]]
-                else:
-                    y0 = solve(F_base + S @ H.ravel()[:S.shape[1]])
-                r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
-                v_y0e[:] = y0[idx]
-                xc_prev = None
-                done = False
-                if fused is not None:
-                    # both passes in one call; a node crossing falls back to the per-pass path
-                    G4[:] = X[:, idx]
-                    o = fused(vin)
-                    if lo[e] <= o[ix] < hi[e]:
-                        xc1 = o[oc[0]:oc[1]].copy()
-                        q1 = y0 + Z[e] @ o[oc[3]:oc[4]]
-                        a_1 = a0c * q1 + r_a
-                        e1, it, done = e, 1, True
-                if not done:
-                    for it in range(max_it):
-                        G4[:] = X[:, idx]
-                        o = fn(vin)
-                        e1 = e
-                        if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
-                            e1 = sup.locate(o[ix], k * dt)
-                            idx1 = nm.idx[e1]
-                            # split the crane step at the node: the FE curvature (u'', in the
-                            # centrifugal term u'' x_dot^2) jumps there; one step across it
-                            # would cost an O(dt) error per crossing
-                            xb = hi[e] if o[ix] >= hi[e] else lo[e]
-                            tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
-                            v_h[0] = tau
-                            o = fn(vin)  # first part on element e (only the crane state is used)
-                            v_xc[:] = o[oc[0]:oc[1]]
-                            G4[:] = X[:, idx1]
-                            v_y0e[:] = y0[idx1]
-                            load_element(e1)
-                            v_t0[0], v_h[0] = tau, dt - tau
-                            o = fn(vin)
-                            # restore the buffer for a further pass, which starts again on e
-                            v_t0[0], v_h[0] = 0.0, dt
-                            v_xc[:] = xc
-                            load_element(e)
-                            v_y0e[:] = y0[idx]
-                        else:
-                            idx1 = idx
-                        xc1 = o[oc[0]:oc[1]].copy()
-                        q1 = y0 + Z[e1] @ o[oc[3]:oc[4]]
-                        a_1 = a0c * q1 + r_a
-                        if not iterated:
-                            break
-                        if not fixed:
-                            # converged when neither the crane state nor the frame displacement
-                            # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
-                            if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
-                                    and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
-                                break
-                            xc_prev, q_prev = xc1, q1
-                        X[3] = a_1
-                    else:
-                        if not fixed:
-                            raise SimulationError("the iterated coupling did not converge", field="coupling",
-                                                  value=f"{self.max_iter} iterations at t = {k * dt:.4g} s",
-                                                  expected="a smaller dt, or coupling='corrected'")
-                its[k] = it + 1
-                X[1] += a6 * X[2]
-                X[1] += a7 * a_1
-                X[0] = q1
-                X[2] = a_1
-                X[:, n] = 0.0
-                xc, e = xc1, e1
-                crane[k, col_sl] = xc
-                xdd_h[k] = o[oc[1] + ixd]
-                drv_h[k] = o[oc[2]]
-                outs[k] = q1[self.out_dofs]
-                cf[k] = o[oc[4]:oc[5]]
-                if energy:
-                    E_h[k] = self._energy(X, xc, e)
-                if k % check_every == 0 or k == nst:
-                    self._check_state(xc, X, names, iphi, k, dt, crane, check_every)
+                st.step(k, Ust9[k - 1], Uin[k])
+                rec.add(k, st)
+                if k % st.check_every == 0 or k == nst:
+                    st.check(k, rec.crane)
                     if bar is not None:
-                        bar.update(check_every)
+                        bar.update(st.check_every)
         finally:
             if bar is not None:
                 bar.close()
-        info = {"coupling": self.coupling, "dt": dt, "n_steps": nst, "n_free": self.n,
-                "crane_state_names": names, "trolley": self.trolley}
-        if energy:
-            info["energy"] = E_h
-        return CraneRun(time, crane, xdd_h, drv_h, outs, self.out_names, cf, its, info)
+        return rec.run(time)
+
+    def start(self, xc0, u0, *, q0=None, v0=None, structure_load=None):
+        """The coupled state at t = 0, ready to step (see :class:`CoupledStepper`).
+
+        Parameters
+        ----------
+        xc0 : array_like
+            Initial crane state in ``crane_model.crane_state_names`` order.
+        u0 : array_like
+            The three inputs at t = 0 (for the initial acceleration).
+        q0, v0 : ndarray, optional
+            Frame displacement and velocity on the free DOFs; default the static
+            deflection under the crane at rest, zero velocity.
+        structure_load : callable, optional
+            ``structure_load(t) -> (n,)``, added to ``F_ext`` [N].
+
+        Returns
+        -------
+        CoupledStepper
+        """
+        return CoupledStepper(self, xc0, u0, q0=q0, v0=v0, structure_load=structure_load)
 
     def _energy(self, X, xc, e):
         """Frame strain + kinetic energy plus the crane's kinetic + potential energy [J]."""
@@ -978,6 +810,315 @@ class CoupledSimulator:
             raise SimulationError("the out-of-plane swing angle approaches the spherical-coordinate singularity",
                                   field="phi", value=f"{math.degrees(phi):.2f} deg at t = {t:.4g} s",
                                   expected="|phi| < 85 deg")
+
+
+class CoupledStepper:
+    """The state of a coupled run and its one-step update (the loop body of the scheme).
+
+    Built by :meth:`CoupledSimulator.start`. ``step(k, u_stages, u_end)`` advances from
+    ``t_(k-1)`` to ``t_k``; ``xc`` (crane state), ``X`` (frame rows ``q, v, a, a_new`` on
+    the padded free DOFs) and ``e`` (element under the trolley) hold the new state, and
+    ``last`` the step's outputs (``x_T_ddot``, drive force, contact force, passes).
+
+    Parameters
+    ----------
+    sim : CoupledSimulator
+        The simulator.
+    xc0 : array_like
+        Initial crane state.
+    u0 : array_like
+        The three inputs at t = 0.
+    q0, v0 : ndarray, optional
+        Initial frame displacement and velocity (default static deflection, at rest).
+    structure_load : callable, optional
+        Time-varying load on the free DOFs [N].
+    """
+
+    check_every = 50
+
+    def __init__(self, sim, xc0, u0, *, q0=None, v0=None, structure_load=None):
+        self.sim = sim
+        cm, nm, sup = sim.crane_model, sim.nm, sim.support
+        dt = sim.dt
+        u0 = np.asarray(u0, dtype=float)
+        xc = np.asarray(xc0, dtype=float).ravel().copy()
+        if xc.size != cm.n_xc or not np.all(np.isfinite(xc)):
+            raise GantryError("wrong or non-finite crane state", field="xc0", value=xc.size,
+                              expected=f"{cm.n_xc} finite values: {', '.join(cm.crane_state_names)}")
+        names = cm.crane_state_names
+        self.names = names
+        self.ix = ix = names.index("x_T")
+        self.iphi = names.index("phi") if "phi" in names else None
+        if self.iphi is not None:
+            sim._check_phi(xc[self.iphi], 0.0)
+        e = sup.locate(xc[ix], 0.0)
+        n = sim.n
+        self.n = n
+        X = np.zeros((4, n + 1))  # rows q, v, a, a_new; entry n is the dummy slot (always 0)
+        X[0, :n] = sim.static_state(xc[ix], xc, u0) if q0 is None else np.asarray(q0, float)
+        if v0 is not None:
+            X[1, :n] = np.asarray(v0, float)
+        pc = sim.p_crane
+        a0c, a1c, a2, a3, a4, a5, a6, a7 = nm.a
+        beta = nm.beta
+        # Gathered element rows X[:, idx] = (q, v, a, a_new) map to the pass inputs by P:
+        # (s, sd, sdd_step) at t: sdd_step = a (thesis) or the step's mean acceleration
+        # (iterated, exact for beta = 1/4); (s1, sd1, sdd1) Newmark-predicted at t1;
+        # (hm, hc) = (a0 q + a2 v + a3 a, a1 q + a4 v + a5 a) at t for the effective load
+        self.iterated = sim.coupling != "thesis"
+        self.fixed = sim.coupling == "corrected"
+        P = np.array([[1, 0, 0, 0], [0, 1, 0, 0],
+                      [0, 0, 0.5, 0.5] if self.iterated else [0, 0, 1, 0],
+                      [1, dt, dt * dt * (0.5 - beta), dt * dt * beta],
+                      [0, 1, a6, a7],
+                      [0, 0, 0, 1],
+                      [a0c, a2, a3, 0],
+                      [a1c, a4, a5, 0]], float)
+        self.ixd = ixd = names.index("x_T_dot")
+        # initial acceleration (Eq. 61) from the equations of motion at t = 0
+        idx = nm.idx[e]
+        G = X[:, idx]
+        pf = sup.params(e)
+        xcd0, f_s0, drive0 = (np.asarray(o).ravel() for o in
+                              sim._rhs_fn(xc, G[0], G[1], G[2], u0, np.concatenate([pc, pf])))
+        N, dN, ddN = sup.shapes(e, xc[ix])
+        m = sim.m_move
+        Vm, Vc, Vk = m * N, 2 * m * xc[ixd] * dN, m * (xc[ixd] ** 2 * ddN + xcd0[ixd] * dN)
+        F0 = nm.pad(sim.F_ext if structure_load is None
+                    else sim.F_ext + np.asarray(structure_load(0.0), dtype=float))
+        F0[idx] += f_s0 + N.T @ (Vc @ G[1] + Vk @ G[0])
+        X[2, :n] = nm.initial_acceleration(X[0, :n], X[1, :n], F0[:n], e, N.T, Vm, Vc, Vk)
+        self.X, self.xc, self.e = X, xc, e
+        self.structure_load = structure_load
+        # step outputs: x_T_ddot, drive force, contact force (x, y, z), passes
+        self.last = (float(xcd0[ixd]), float(drive0[0]), np.linalg.lstsq(N.T, f_s0, rcond=None)[0], 1)
+
+        # views into the native call's input buffer, filled in place
+        fn = sim._pass_fn
+        fused = sim._fused_fn if sim.coupling == "corrected" else None
+        if fused is not None and hasattr(fused, "share_input") and hasattr(fn, "inbuf"):
+            fused.share_input(fn)
+        self.fn, self.fused = fn, fused
+        vin = getattr(fn, "inbuf", None)
+        if vin is None:
+            vin = np.zeros(sum(sim._in_sizes))
+        self.vin = vin
+        cuts = np.cumsum([0] + sim._in_sizes)
+        (self.v_xc, v_G4, self.v_y0e, self.v_u0, self.v_u1, self.v_pf0, self.v_pf1, self.v_Ge, v_pc, v_P,
+         self.v_t0, self.v_h, v_dt, v_a0, v_a1) = (vin[cuts[i]:cuts[i + 1]] for i in range(15))
+        ns = sup.n_s
+        v_pc[:] = pc
+        v_P[:] = P.ravel(order="F")
+        self.v_t0[0], self.v_h[0], v_dt[0], v_a0[0], v_a1[0] = 0.0, dt, dt, a0c, a1c
+        self.G4 = v_G4.reshape(ns, 4).T  # column-major (4 x ns) view: G4[r] is row r
+        self.oc = np.cumsum([0] + sim._out_sizes)
+        self.Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
+        self.F_base = nm.pad(sim.F_ext)
+        self.yF = nm.solve_padded(self.F_base)
+        self.lo = [float(v) for v in sup.x_nodes_lo]
+        self.hi = [float(v) for v in sup.x_nodes_hi]
+        self.max_it = {"thesis": 1, "corrected": 2}.get(sim.coupling, sim.max_iter)
+        self.tol = sim.tol if not self.fixed else -1.0
+        self.loaded = -1  # element whose parameters and Woodbury block sit in the input buffer
+
+    def _load_element(self, el):
+        sup, nm = self.sim.support, self.sim.nm
+        self.v_pf0[:] = sup.params(el)
+        self.v_pf1[:] = self.v_pf0
+        self.v_Ge[:] = nm.G[el].ravel(order="F")
+
+    def _crane_part(self, idx, y0, e, split):
+        """One crane pass over the step on element ``e`` with its node crossing; ``split``
+        (tau, stage inputs after tau) splits the crane step at an input switch first."""
+        fn, vin, oc, ix = self.fn, self.vin, self.oc, self.ix
+        nm, sup = self.sim.nm, self.sim.support
+        lo, hi, dt = self.lo, self.hi, self.sim.dt
+        X, xc = self.X, self.xc
+        if split is not None:
+            tau, u_b = split
+            u_a = self.v_u0.copy()
+            self.v_h[0] = tau
+            o = fn(vin)
+            if not lo[e] <= o[ix] < hi[e]:
+                raise SimulationError("an input switch and a node crossing fall in the same step",
+                                      field="dt", value=f"{dt} s at t = {self.k * dt:.6g} s",
+                                      expected="a time step that separates them (or the reduced simulator)")
+            self.v_xc[:] = o[oc[0]:oc[1]]
+            self.v_u0[:] = u_b
+            self.v_t0[0], self.v_h[0] = tau, dt - tau
+            o = fn(vin)
+            self.v_t0[0], self.v_h[0] = 0.0, dt
+            self.v_xc[:] = xc
+            self.v_u0[:] = u_a
+            e1 = e
+            if not lo[e] <= o[ix] < hi[e]:
+                raise SimulationError("an input switch and a node crossing fall in the same step",
+                                      field="dt", value=f"{dt} s at t = {self.k * dt:.6g} s",
+                                      expected="a time step that separates them (or the reduced simulator)")
+            return o, e1
+        o = fn(vin)
+        e1 = e
+        if not lo[e] <= o[ix] < hi[e]:  # crossed into another element during the step
+            e1 = sup.locate(o[ix], self.k * dt)
+            idx1 = nm.idx[e1]
+            # split the crane step at the node: the FE curvature (u'', in the
+            # centrifugal term u'' x_dot^2) jumps there; one step across it
+            # would cost an O(dt) error per crossing
+            xb = hi[e] if o[ix] >= hi[e] else lo[e]
+            tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
+            self.v_h[0] = tau
+            o = fn(vin)  # first part on element e (only the crane state is used)
+            self.v_xc[:] = o[oc[0]:oc[1]]
+            self.G4[:] = X[:, idx1]
+            self.v_y0e[:] = y0[idx1]
+            self._load_element(e1)
+            self.v_t0[0], self.v_h[0] = tau, dt - tau
+            o = fn(vin)
+            # restore the buffer for a further pass, which starts again on e
+            self.v_t0[0], self.v_h[0] = 0.0, dt
+            self.v_xc[:] = xc
+            self._load_element(e)
+            self.v_y0e[:] = y0[idx]
+        return o, e1
+
+    def step(self, k, u_stages, u_end, split=None):
+        """Advance from ``t_(k-1)`` to ``t_k``.
+
+        Parameters
+        ----------
+        k : int
+            Index of the new time level.
+        u_stages : array_like
+            The three inputs at the RK4 stages (9 values, stage-major).
+        u_end : array_like
+            The three inputs at ``t_k``.
+        split : tuple, optional
+            ``(tau, u_stages_after)``: the inputs switch at ``t_(k-1) + tau``; the crane
+            step is split there (exact for piecewise-constant inputs).
+        """
+        sim, nm = self.sim, self.sim.nm
+        dt, n = sim.dt, self.n
+        X, e = self.X, self.e
+        oc, ix = self.oc, self.ix
+        a0c = nm.a[0]
+        a6, a7 = nm.a[6], nm.a[7]
+        self.k = k
+        self.v_u0[:] = u_stages  # column-major (3 x 3): stage-major rows
+        self.v_u1[:] = u_end
+        X[3] = X[2]  # first guess of a_new (the thesis scheme keeps it)
+        idx = nm.idx[e]
+        if self.loaded != e:
+            self._load_element(e)
+            self.loaded = e
+        self.v_xc[:] = self.xc
+        # the constant-matrix part of the effective load and its solution, once a
+        # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
+        if self.structure_load is not None:
+            self.F_base[:n] = sim.F_ext + np.asarray(self.structure_load(k * dt), dtype=float)
+            self.yF = nm.solve_padded(self.F_base)
+        H = self.Hm @ X[:3]
+        if nm.AS is not None:
+            y0 = self.yF + nm.AS @ H.ravel()[:nm.AS.shape[1]]
+        else:
+            y0 = nm.solve_padded(self.F_base + nm.S @ H.ravel()[:nm.S.shape[1]])
+        r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
+        self.v_y0e[:] = y0[idx]
+        xc_prev = q_prev = None
+        done = False
+        if self.fused is not None and split is None:
+            # both passes in one call; a node crossing falls back to the per-pass path
+            self.G4[:] = X[:, idx]
+            o = self.fused(self.vin)
+            if self.lo[e] <= o[ix] < self.hi[e]:
+                xc1 = o[oc[0]:oc[1]].copy()
+                q1 = y0 + nm.Z[e] @ o[oc[3]:oc[4]]
+                a_1 = a0c * q1 + r_a
+                e1, it, done = e, 1, True
+        if not done:
+            for it in range(self.max_it):
+                self.G4[:] = X[:, idx]
+                o, e1 = self._crane_part(idx, y0, e, split)
+                xc1 = o[oc[0]:oc[1]].copy()
+                q1 = y0 + nm.Z[e1] @ o[oc[3]:oc[4]]
+                a_1 = a0c * q1 + r_a
+                if not self.iterated:
+                    break
+                if not self.fixed:
+                    # converged when neither the crane state nor the frame displacement
+                    # moves (accelerations carry a0 ~ 1/dt^2 times the round-off of q)
+                    tol = self.tol
+                    if xc_prev is not None and np.max(np.abs(xc1 - xc_prev)) <= tol * (1.0 + np.max(np.abs(xc1))) \
+                            and np.max(np.abs(q1 - q_prev)) <= tol * (1e-12 + np.max(np.abs(q1))):
+                        break
+                    xc_prev, q_prev = xc1, q1
+                X[3] = a_1
+            else:
+                if not self.fixed:
+                    raise SimulationError("the iterated coupling did not converge", field="coupling",
+                                          value=f"{sim.max_iter} iterations at t = {k * dt:.4g} s",
+                                          expected="a smaller dt, or coupling='corrected'")
+        X[1] += a6 * X[2]
+        X[1] += a7 * a_1
+        X[0] = q1
+        X[2] = a_1
+        X[:, n] = 0.0
+        self.xc, self.e = xc1, e1
+        self.last = (o[oc[1] + self.ixd], o[oc[2]], o[oc[4]:oc[5]], it + 1)
+
+    def check(self, k, crane_hist=None):
+        """Stop on a non-finite state or a swing near the spherical singularity.
+
+        Parameters
+        ----------
+        k : int
+            Current time level.
+        crane_hist : ndarray, optional
+            Recorded crane history (locates the first non-finite sample).
+        """
+        hist = crane_hist if crane_hist is not None else self.xc[None, :]
+        self.sim._check_state(self.xc, self.X, self.names, self.iphi, k, self.sim.dt, hist, self.check_every)
+
+    def energy(self):
+        """Total mechanical energy of frame and crane now [J]."""
+        return self.sim._energy(self.X, self.xc, self.e)
+
+
+class _CraneRecord:
+    """Preallocated histories of a coupled run (the :class:`CraneRun` arrays)."""
+
+    def __init__(self, sim, st, nst, energy):
+        self.sim = sim
+        names = st.names
+        self.col = [CraneRun.CRANE_NAMES.index(nm_) for nm_ in names]
+        self.col_sl = slice(0, 8) if list(self.col) == list(range(8)) else self.col
+        self.crane = np.zeros((nst + 1, 8))
+        self.xdd = np.zeros(nst + 1)
+        self.drv = np.zeros(nst + 1)
+        self.outs = np.zeros((nst + 1, len(sim.out_dofs)))
+        self.cf = np.zeros((nst + 1, 3))
+        self.its = np.ones(nst + 1, dtype=int)
+        self.E = np.zeros(nst + 1) if energy else None
+        self.names = names
+        self.nst = nst
+        self.crane[0, self.col] = st.xc
+        self.add(0, st)
+
+    def add(self, k, st):
+        """Record time level ``k`` from the stepper's state and last step outputs."""
+        self.crane[k, self.col_sl] = st.xc
+        self.xdd[k], self.drv[k], self.cf[k], self.its[k] = st.last
+        self.outs[k] = st.X[0, self.sim.out_dofs]
+        if self.E is not None:
+            self.E[k] = st.energy()
+
+    def run(self, time):
+        """The :class:`CraneRun` of the recorded histories."""
+        sim = self.sim
+        info = {"coupling": sim.coupling, "dt": sim.dt, "n_steps": self.nst, "n_free": sim.n,
+                "crane_state_names": self.names, "trolley": sim.trolley}
+        if self.E is not None:
+            info["energy"] = self.E
+        return CraneRun(time, self.crane, self.xdd, self.drv, self.outs, sim.out_names, self.cf, self.its, info)
 
 
 def _progress(progress, n):
