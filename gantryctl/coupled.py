@@ -838,6 +838,7 @@ class CoupledStepper:
 
     def __init__(self, sim, xc0, u0, *, q0=None, v0=None, structure_load=None):
         self.sim = sim
+        self.k = 0  # time level of the state
         cm, nm, sup = sim.crane_model, sim.nm, sim.support
         dt = sim.dt
         u0 = np.asarray(u0, dtype=float)
