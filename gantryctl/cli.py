@@ -20,6 +20,9 @@ COMMANDS = {
     "modal": "natural frequencies and mode types of a frame model",
     "simulate": "run a load-case scenario (moving force / moving mass / crane)",
     "linearize": "linear state-space plant of the crane on the flexible frame at a trolley position",
+    "design": "design a controller on its plant and validate it in closed loop (designs/*.toml)",
+    "report": "build the HTML report from saved results",
+    "sweep": "parameter sweep over a model, scenario or design (local processes or Dask)",
     "demo": "the main job on the shipped default model",
 }
 
