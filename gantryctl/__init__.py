@@ -3,9 +3,51 @@
 SI units throughout. Axes follow the thesis: x along the top beam (trolley travel),
 y vertical up, z lateral; gravity acts along -y. Node DOFs are ordered
 ux, uy, uz, rx, ry, rz.
+
+The public API (imported on first use, so ``import gantryctl`` stays cheap):
+
+========================  ==================================================================
+models and parameters     :func:`load_model`, :func:`load_crane_params`, :class:`CraneParams`,
+                          :class:`Drive`, :class:`Initial`, :class:`Frame`
+frame analysis            :func:`assemble`, :func:`modal_analysis`, :func:`static_solve`
+linear plants             :func:`linear_plant`, :func:`linearize`, :func:`static_equilibrium`
+                          (the operating point, with the trim force), :func:`plant_family`,
+                          :class:`PlantFamily`
+reduced plant             :func:`modal_basis`, :class:`ReducedPlant`
+simulators                :class:`RigidCrane`, :class:`ReducedCrane`, :class:`FECrane`
+                          (``run(initial, t_end, inputs=... | controller=...)``)
+results and metrics       :class:`SimulationResult`, :func:`transfer_metrics`
+scenarios (load cases)    :func:`load_scenario`, :func:`run_scenario`
+========================  ==================================================================
 """
+
+from importlib import import_module
 
 from .errors import GantryError
 
-__all__ = ["GantryError"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+_API = {
+    "load_model": "io", "load_crane_params": "io", "CraneParams": "params", "Drive": "params",
+    "Initial": "params", "Frame": "params", "assemble": "fe.assemble", "modal_analysis": "fe.assemble",
+    "static_solve": "fe.assemble", "linear_plant": "linearize", "linearize": "linearize",
+    "static_equilibrium": "linearize", "plant_family": "linearize", "PlantFamily": "linearize",
+    "modal_basis": "reduce", "ReducedPlant": "reduce", "RigidCrane": "simulators", "ReducedCrane": "simulators",
+    "FECrane": "simulators", "SimulationResult": "result", "transfer_metrics": "analysis",
+    "load_scenario": "simulate", "run_scenario": "simulate",
+}
+
+__all__ = ["GantryError", "__version__", *_API]
+
+
+def __getattr__(name):
+    mod = _API.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'gantryctl' has no attribute {name!r}")
+    value = getattr(import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(__all__)

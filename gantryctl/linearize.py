@@ -39,7 +39,7 @@ from .eom import CraneParams, static_stretch
 from .errors import GantryError
 from .fe.assemble import static_solve
 from .fe.element import shape_functions
-from .io import models_dir, read_toml
+from .io import crane_file, load_crane_params, models_dir, read_toml  # noqa: F401 (re-exported)
 from .reduce import ReducedPlant, _fe_of, _top_nodes, modal_basis
 
 
@@ -63,91 +63,6 @@ __all__ = [
     "load_crane_params",
     "crane_file",
 ]
-
-
-# ----------------------------------------------------------------------------------------
-# crane parameter file
-# ----------------------------------------------------------------------------------------
-def crane_file(name="crane_thesis"):
-    """Path of a shipped crane parameter file (``models/cranes/<name>.toml``).
-
-    Parameters
-    ----------
-    name : str or pathlib.Path
-        A file path, or the name of a shipped file.
-
-    Returns
-    -------
-    pathlib.Path
-    """
-    p = Path(name)
-    if p.exists():
-        return p
-    cand = models_dir() / "cranes" / f"{p.stem}.toml"
-    if cand.exists():
-        return cand
-    avail = sorted(q.stem for q in (models_dir() / "cranes").glob("*.toml"))
-    raise GantryError("crane file not found", field="crane", value=str(name),
-                      expected="a .toml file or one of " + ", ".join(avail))
-
-
-_CRANE_KEYS = ("m_T", "m_p", "l_p", "k", "g", "c_theta", "c_phi", "c_delta")
-
-
-def load_crane_params(source="crane_thesis", variant=None):
-    """Crane parameters from a ``[crane]`` table.
-
-    Parameters
-    ----------
-    source : str, pathlib.Path or dict, optional
-        A crane file (path or shipped name, default ``"crane_thesis"``: thesis Table 5.3)
-        or an already parsed ``[crane]`` table (e.g. ``Model.extra["crane"]``).
-    variant : str, optional
-        Name of a ``[crane.variants.<name>]`` table whose keys replace the base values
-        (``"chapter6"``: ``m_p = 200 kg``).
-
-    Returns
-    -------
-    CraneParams
-
-    Raises
-    ------
-    GantryError
-        For a missing file, an unknown key or variant, or a value out of range.
-    """
-    where = "crane"
-    if isinstance(source, dict):
-        table = source
-    else:
-        path = crane_file(source)
-        where = str(path)
-        table = read_toml(path, kind="crane")[0].get("crane")
-        if table is None:
-            raise GantryError("missing [crane] table", field="crane", source=where)
-    variants = table.get("variants", {})
-    base = {k: v for k, v in table.items() if k not in ("variants", "name", "description", "notes")}
-    if variant is not None:
-        if variant not in variants:
-            raise GantryError("unknown crane variant", field="crane.variants", value=variant,
-                              expected="one of " + ", ".join(sorted(variants)) if variants else "no variants defined",
-                              source=where if where != "crane" else None)
-        base.update({k: v for k, v in variants[variant].items() if k not in ("description", "notes")})
-    unknown = sorted(set(base) - set(_CRANE_KEYS))
-    if unknown:
-        raise GantryError("unknown key(s): " + ", ".join(unknown), field=f"crane.{unknown[0]}",
-                          expected="one of " + ", ".join(_CRANE_KEYS),
-                          source=where if where != "crane" else None)
-    missing = [k for k in ("m_T", "m_p", "l_p", "k") if k not in base]
-    if missing:
-        raise GantryError("missing required key", field=f"crane.{missing[0]}", expected="a number",
-                          source=where if where != "crane" else None)
-    try:
-        return CraneParams(**{k: float(v) for k, v in base.items()})
-    except GantryError as exc:
-        raise (exc.with_source(where) if where != "crane" else exc) from None
-    except (TypeError, ValueError):
-        raise GantryError("crane values must be numbers", field="crane", value=base,
-                          source=where if where != "crane" else None) from None
 
 
 # ----------------------------------------------------------------------------------------

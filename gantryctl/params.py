@@ -7,12 +7,15 @@ naming the field, the value and the expected range.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from .errors import GantryError, check_nonnegative, check_positive
 
-__all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS", "Drive", "DRIVE_INPUTS", "Initial",
+__all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS", "CraneParams", "G_STANDARD",
+           "CRANE_PARAM_NAMES", "static_stretch", "Drive", "DRIVE_INPUTS", "Initial",
            "FRAME_STARTS"]
 
 #: Node DOF names in their order.
@@ -460,3 +463,102 @@ class Initial:
         if self.frame not in FRAME_STARTS:
             raise GantryError("unknown initial frame state", field="initial.frame", value=self.frame,
                               expected=", ".join(FRAME_STARTS))
+
+
+# ----------------------------------------------------------------------------------------
+# crane
+# ----------------------------------------------------------------------------------------
+#: Standard gravity used by the thesis [m/s^2]; the documented default of ``CraneParams.g``.
+G_STANDARD = 9.81
+
+#: Order of the crane parameters at the head of every parameter vector ``p``.
+CRANE_PARAM_NAMES = ("m_T", "m_p", "l_p", "k", "g", "c_theta", "c_phi", "c_delta")
+
+
+@dataclass(frozen=True)
+class CraneParams:
+    """Physical parameters of the trolley, the hoist cable and the payload.
+
+    Parameters
+    ----------
+    m_T : float
+        Trolley mass [kg], > 0.
+    m_p : float
+        Payload mass [kg], > 0.
+    l_p : float
+        Unstretched cable length (pendulum length of the rigid-cable model) [m], > 0.
+    k : float
+        Axial stiffness of the hoist cable [N/m], > 0. ``math.inf`` is accepted and
+        means a rigid cable (only models built with ``rigid_cable=True`` accept it).
+    g : float, optional
+        Gravitational acceleration [m/s^2], >= 0. Defaults to ``G_STANDARD`` = 9.81,
+        the value used throughout the thesis.
+    c_theta : float, optional
+        Viscous damping of the in-plane swing [N m s/rad], >= 0. Default 0.
+    c_phi : float, optional
+        Viscous damping of the out-of-plane swing [N m s/rad], >= 0. Default 0.
+    c_delta : float, optional
+        Viscous damping of the cable stretch [N s/m], >= 0. Default 0.
+
+    Raises
+    ------
+    GantryError
+        If a value is out of range; the error names the field.
+    """
+
+    m_T: float
+    m_p: float
+    l_p: float
+    k: float
+    g: float = G_STANDARD
+    c_theta: float = 0.0
+    c_phi: float = 0.0
+    c_delta: float = 0.0
+
+    def __post_init__(self):
+        self._validate()
+        for name in CRANE_PARAM_NAMES:  # store plain floats (frozen: bypass __setattr__)
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def _validate(self):
+        check_positive("m_T", self.m_T, unit="kg")
+        check_positive("m_p", self.m_p, unit="kg")
+        check_positive("l_p", self.l_p, unit="m")
+        try:
+            k = float(self.k)
+        except (TypeError, ValueError):
+            raise GantryError("must be a number", field="k", value=self.k, expected="> 0 N/m (inf: rigid)") from None
+        if math.isnan(k) or k <= 0.0:
+            raise GantryError("must be > 0", field="k", value=self.k, expected="> 0 N/m (inf: rigid)")
+        g = check_nonnegative("g", self.g, unit="m/s^2")
+        if not math.isfinite(g):
+            raise GantryError("must be finite", field="g", value=self.g, expected=">= 0 m/s^2")
+        check_nonnegative("c_theta", self.c_theta, unit="N m s/rad")
+        check_nonnegative("c_phi", self.c_phi, unit="N m s/rad")
+        check_nonnegative("c_delta", self.c_delta, unit="N s/m")
+
+    def as_vector(self):
+        """The parameters as a float array.
+
+        Returns
+        -------
+        numpy.ndarray
+            Values in the order of ``CRANE_PARAM_NAMES``.
+        """
+        return np.array([float(getattr(self, n)) for n in CRANE_PARAM_NAMES])
+
+
+def static_stretch(params):
+    """Static cable stretch ``m_p g / k`` [m] of a hanging payload at rest.
+
+    Parameters
+    ----------
+    params : CraneParams
+        Crane parameters; ``k = inf`` gives 0.
+
+    Returns
+    -------
+    float
+        The stretch [m].
+    """
+    return float(params.m_p) * float(params.g) / float(params.k)
