@@ -196,6 +196,29 @@ class PIDCraneController:
         Astrom & Hagglund); the integral always acts on ``r - x_T``. ``(1, 0)`` (default)
         is the PID with derivative on measurement; ``c > 0`` needs ``derivative="sensor"``
         and a constant or :class:`~gantryctl.loads.Trajectory` reference (for ``r_dot``).
+    sensors : sequence of str, optional
+        Measurement names, the order of ``y``; must contain ``x_T`` and ``theta`` (and
+        ``x_T_dot``, ``theta_dot`` for ``derivative="sensor"``).
+    derivative : {"sensor", "difference"}, optional
+        Derivative from the measured rates (default) or from differences of the
+        positions.
+    filter_time : float, optional
+        Derivative filter time constant ``Tf`` [s] (>= 0; 0: no filter).
+    filter_n : float, optional
+        Alternatively ``Tf = Td / N = kd / (kp N)`` per loop (> 0). Give at most one of
+        ``filter_time`` and ``filter_n``; neither means no filter.
+    u_max : float, optional
+        Actuator limit ``|u| <= u_max`` in the input's unit (> 0); ``None``: unlimited.
+    rate_max : float, optional
+        Rate limit ``|u_k - u_{k-1}| <= rate_max Ts`` [input unit / s] (> 0).
+    anti_windup : {"back-calculation", "clamping", "none"}, optional
+        Anti-windup scheme.
+    tracking_time : float, optional
+        Back-calculation tracking time ``Tt`` [s] (> 0) for both loops; default per loop
+        as above.
+    u_offset : float, optional
+        Constant added to the output before the limits (a trim input, e.g. the holding
+        force ``f_x0`` [N]); not part of :meth:`to_statespace`.
     """
 
     def __init__(self, position, sway=None, *, sample_time, input="f_x", reference=0.0, sensors=DEFAULT_SENSORS,
