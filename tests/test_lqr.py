@@ -6,12 +6,13 @@ stability of the interpolated gains; the true state of the linear discrete plant
 observer; frequency responses of the 12-mode plant for the mode selection.
 """
 
+import control
 import numpy as np
 import pytest
 import scipy.linalg as sla
 
 from gantryctl.controllers.base import Controller
-from gantryctl.controllers.lqr import (LQGController, ScheduledLQR, c2d_zoh, design_plant, pbh_uncontrollable,
+from gantryctl.controllers.lqr import (LQGController, ScheduledLQR, design_plant, pbh_uncontrollable,
                                        select_modes, _frf_peak_rel, _sub_basis)
 from gantryctl.errors import GantryError
 from gantryctl.linearize import linearize, load_crane_params, plant_family
@@ -58,9 +59,10 @@ def test_lqr_gain_equals_independent_riccati(design):
     _, fam, lqr = design
     for i in range(fam.s.size):
         Aa, Ba = lqr.augmented(i)
-        # independent discretisation (scipy expm) agrees with the design's
-        Ad, Bd = c2d_zoh(fam.A[i], fam.B[i], TS)
-        assert np.allclose(Ad, lqr.Ad[i], atol=1e-14) and np.allclose(Bd, lqr.Bd[i], atol=1e-14)
+        # python-control's ZOH discretisation agrees with the design's (block expm)
+        d = control.c2d(fam.system(i), TS, "zoh")
+        assert np.allclose(np.asarray(d.A), lqr.Ad[i], rtol=0, atol=1e-12)
+        assert np.allclose(np.asarray(d.B), lqr.Bd[i], rtol=1e-10, atol=1e-16)
         P = sla.solve_discrete_are(Aa, Ba, lqr.Q, lqr.R)
         K = np.linalg.solve(lqr.R + Ba.T @ P @ Ba, Ba.T @ P @ Aa).ravel()
         assert np.allclose(lqr.K[i], K, rtol=1e-7, atol=1e-9 * np.max(np.abs(K)))
