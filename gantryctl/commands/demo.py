@@ -1,98 +1,496 @@
-"""The main job on the shipped default model (the thesis frame), end to end.
+"""The main job on the shipped default model (the thesis frame), end to end, with an HTML report.
 
-1. modal analysis of the framework (thesis Table 5.1);
-2. load case II: 1200 kg crossing the top beam at 1 m/s, moving mass vs moving force;
-3. load case I: the Table 5.3 crane at c_p, rigid / cable / frame / full flexibility (Table 5.5);
-4. load case III: a bang-bang move of 6 m with the flexible frame and cable;
-5. the linear plant at c_p: poles, swing and frame frequencies (chapter 6 crane).
+1. modal analysis of the framework (thesis Table 5.1), the mode shapes on the 3D frame;
+2. load case II: the Table 5.3 payload mass crossing the top beam at 1 m/s, moving mass vs
+   moving force;
+3. load case I: the Table 5.3 crane at c_p, rigid / cable / frame / full flexibility
+   (Table 5.5), through the simulators;
+4. load case III: a bang-bang move of 6 m with the flexible frame and cable vs the rigid crane;
+5. the linear plant along the travel (chapter 6 crane): Bode and step responses, poles
+   along the travel and over payload mass and cable length;
+6. the chapter 6 controller benchmark, when ``gantryctl.design`` is installed.
+
+Writes ``gantryctl-report/index.html`` (``--out DIR``; self-contained, figures embedded)
+with PNG and SVG figures and the runs as ``results/*.npz`` (for ``gantryctl report``), and
+prints the one-screen summary (``--json``: the summary numbers as JSON, the numbers the
+report shows). Every number comes from a result object; the crane parameters from
+``models/cranes/crane_thesis.toml`` (``load_crane_params``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+import importlib.util
+import json
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from ..cases import BangBang, crane_summary, run_crane
-from ..eom import CraneParams
-from ..fe.assemble import assemble, modal_analysis
-from ..io import load_model
-from ..loads import ConstantVelocity
-from ..simulate import simulate_moving_load
-from .modal import modal_table
-
 DEFAULT_MODEL = "thesis_frame"
-THESIS_CRANE = CraneParams(m_T=50.0, m_p=1200.0, l_p=1.0, k=2.5e5)  # Table 5.3
+DEFAULT_OUT = "gantryctl-report"
 
 
 def add_arguments(p):
     """Arguments of ``gantryctl demo``."""
     p.add_argument("--model", default=DEFAULT_MODEL, help="frame model to run (default: thesis_frame)")
     p.add_argument("--modes", type=int, default=10, help="number of modes in the table (default 10)")
-    p.add_argument("--quick", action="store_true", help="shorter simulations")
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+                   help=f"report directory (default ./{DEFAULT_OUT}; created if needed)")
+    p.add_argument("--short", "--quick", dest="short", action="store_true",
+                   help="short simulations (a few seconds each; for tests and a first look)")
+    p.add_argument("--json", action="store_true", help="print the summary numbers as JSON instead of the text")
+    p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
 
 
-def _section(title):
-    print(f"\n== {title}")
+class _Progress:
+    """A tqdm bar over the demo's stages, on a terminal only."""
+
+    def __init__(self, total, enabled):
+        self.bar = None
+        self.seconds = {}
+        self._t = None
+        self._name = None
+        if enabled and sys.stdout.isatty() and sys.stderr.isatty():
+            try:
+                from tqdm import tqdm
+            except ImportError:  # pragma: no cover - tqdm is a dependency
+                tqdm = None
+            if tqdm is not None:
+                self.bar = tqdm(total=total, file=sys.stderr, leave=False, unit="stage",
+                                bar_format="{desc:<44} {bar} {n_fmt}/{total_fmt} [{elapsed}]")
+
+    def stage(self, text):
+        now = time.perf_counter()
+        if self._name is not None:
+            self.seconds[self._name] = round(now - self._t, 2)
+        self._name, self._t = text, now
+        if self.bar is not None and text is not None:
+            if self.bar.n or self.bar.desc:
+                self.bar.update(1)
+            self.bar.set_description_str(text)
+
+    def close(self):
+        self.stage(None)
+        if self.bar is not None:
+            self.bar.update(self.bar.total - self.bar.n)
+            self.bar.close()
+
+
+class _Pulse:
+    """The case III bang-bang force with its switch times declared (split exactly)."""
+
+    def __init__(self, bb):
+        self.bb = bb
+        self.switch_times = (bb.t1, 2 * bb.t1)
+
+    def __call__(self, t):
+        return self.bb(t)
+
+
+def _r(x, nd=6):
+    """A float rounded to ``nd`` significant digits (the precision the report prints)."""
+    if x is None:
+        return None
+    x = float(x)
+    if not math.isfinite(x):
+        return None
+    return float(f"{x:.{nd}g}")
+
+
+def _peak_hz(res, name, fmax=3.0):
+    from ..analysis import dominant_frequencies
+
+    y = res[name]
+    if not np.any(y):
+        return None
+    p = dominant_frequencies(y, res.dt(), n=1, fmax=fmax)
+    return p[0].frequency if p else None
+
+
+def _tagged(res, label, model):
+    """The result with its label and the model file's name and hash in ``info``."""
+    from ..result import file_hash
+
+    info = dict(res.info, label=label, model=model.name)
+    src = getattr(model, "source", None)
+    if src and Path(str(src)).is_file():
+        info.update(model_file=str(src), model_hash=file_hash(src))
+    return dataclasses.replace(res, info=info)
+
+
+# ----------------------------------------------------------------------------------------
+# the computations: numbers into ``data``, result objects into ``art`` (for the figures)
+# ----------------------------------------------------------------------------------------
+def compute(args, progress):
+    """Run every stage; return the summary numbers and the result objects."""
+    from .. import __version__
+    from ..cases import BangBang
+    from ..fe.assemble import assemble, modal_analysis
+    from ..io import load_crane_params, load_model
+    from ..loads import ConstantVelocity
+    from ..params import Drive, Initial
+    from ..simulate import simulate_moving_load
+    from ..simulators import FECrane, RigidCrane
+
+    short = bool(args.short)
+    data = {"gantryctl": __version__, "model": None, "short": short}
+    art = {}
+
+    progress.stage("1/6 modal analysis")
+    model = load_model(args.model)
+    fem = assemble(model.frame)
+    fr = model.frame
+    L = float(fr.top_beam_length)
+    x0_beam = float(fr.top_beam_x[0])
+    s_cp = float(fr.nodes[fr.cp_node][0]) - x0_beam
+    modes = modal_analysis(fem, args.modes)
+    data["model"] = model.name
+    data["top_beam_length_m"] = _r(L)
+    data["cp_position_m"] = _r(s_cp)
+    data["modes"] = {"frequency_hz": [_r(f) for f in modes.frequencies_hz], "type": list(modes.types),
+                     "m_eff_x": [_r(v) for v in modes.mass_shares[:, 0]],
+                     "m_eff_y": [_r(v) for v in modes.mass_shares[:, 1]],
+                     "m_eff_z": [_r(v) for v in modes.mass_shares[:, 2]]}
+    art.update(model=model, fem=fem, modes=modes)
+
+    crane = load_crane_params()                      # thesis Table 5.3
+    crane6 = load_crane_params(variant="chapter6")   # chapter 6: m_p = 200 kg
+    data["crane"] = {k: _r(v) for k, v in dataclasses.asdict(crane).items()}
+    data["crane_chapter6"] = {k: _r(v) for k, v in dataclasses.asdict(crane6).items()}
+
+    # -- case II --------------------------------------------------------------------------
+    progress.stage("2/6 case II: moving force and moving mass")
+    speed = 1.0
+    w = crane.m_p * crane.g
+    traj = ConstantVelocity(0.0, speed)
+    dt2 = 0.01 if short else 0.005
+    case2 = {}
+    runs2 = {}
+    for kind, kw in (("moving force", {"force": (0.0, -w, 0.0)}), ("moving mass", {"mass": crane.m_p})):
+        r = simulate_moving_load(fem, traj, dt=dt2, t_end=L / speed - 1e-6, progress=False, **kw)
+        dy = float(np.abs(r.cp[:, 1]).max())
+        sy = float(np.abs(r.cp_static[:, 1]).max())
+        case2[kind] = {"peak_cp_y_mm": _r(1e3 * dy), "static_cp_y_mm": _r(1e3 * sy), "daf": _r(dy / sy)}
+        runs2[kind] = r
+    data["case2"] = {"mass_kg": _r(crane.m_p), "speed_m_s": _r(speed), "dt_s": dt2, "runs": case2}
+    art["case2"] = runs2
+
+    # -- case I ---------------------------------------------------------------------------
+    t1 = 4.0 if short else 20.0
+    dt = 0.005
+    progress.stage(f"3/6 case I: 4 models, {t1:g} s each")
+    hold = Drive("acceleration")  # a_x = 0: the trolley stays at c_p (case I)
+    ini1 = Initial(x_T=s_cp, theta=math.radians(5.0), phi=math.radians(5.0))
+    sims1 = {"rigid": RigidCrane(crane, dt, drive=hold, rigid_cable=True),
+             "cable": RigidCrane(crane, dt, drive=hold),
+             "frame": FECrane(fem, crane, dt, drive=hold, flexibility="frame"),
+             "full": FECrane(fem, crane, dt, drive=hold, flexibility="full")}
+    runs1 = {}
+    for lab, sim in sims1.items():
+        runs1[lab] = _tagged(sim.run(ini1, t1, inputs=lambda t: 0.0), f"case1_{lab}", model)
+    rig = runs1["rigid"]
+    case1 = {}
+    for lab, r in runs1.items():
+        case1[lab] = {"f_theta_hz": _r(_peak_hz(r, "theta")), "f_phi_hz": _r(_peak_hz(r, "phi")),
+                      "max_abs_dtheta_deg": _r(np.degrees(np.max(np.abs(r["theta"] - rig["theta"])))),
+                      "max_abs_cp_y_mm": _r(1e3 * np.max(np.abs(r["cp_y"])))}
+    data["case1"] = {"t_end_s": t1, "dt_s": dt, "theta0_deg": 5.0, "phi0_deg": 5.0, "runs": case1}
+    art["case1"] = runs1
+
+    # -- case III -------------------------------------------------------------------------
+    t3 = 14.0 if short else 30.0
+    progress.stage(f"4/6 case III: bang-bang move, {t3:g} s")
+    bb = BangBang.for_distance(6.0, crane.m_T + crane.m_p, 13.0)
+    x0 = 1.0
+    ini3 = Initial(x_T=x0)
+    full = FECrane(fem, crane, dt, flexibility="full")
+    r3 = _tagged(full.run(ini3, t3, inputs=_Pulse(bb)), "case3_full", model)
+    rr = _tagged(RigidCrane(crane, dt, rigid_cable=True, length=L).run(ini3, t3, inputs=_Pulse(bb)), "case3_rigid",
+                 model)
+    # static c_p sag under the hanging crane along the travel, for the DAF
+    xs = np.linspace(float(np.min(r3["x_T"])), float(np.max(r3["x_T"])), 25)
+    st = np.array([full.measure(full.initial_state(Initial(x_T=float(x), frame="static_vertical")), ["cp_y"])[0]
+                   for x in xs])
+    static_peak = float(np.max(np.abs(st)))
+    data["case3"] = {
+        "distance_m": 6.0, "duration_s": 13.0, "t_end_s": t3, "x0_m": x0, "drive_force_N": _r(bb.force),
+        "runs": {
+            "full": {"final_x_T_m": _r(r3["x_T"][-1]), "max_abs_theta_deg": _r(np.degrees(np.abs(r3["theta"]).max())),
+                     "max_abs_cp_x_mm": _r(1e3 * np.abs(r3["cp_x"]).max()),
+                     "max_abs_cp_y_mm": _r(1e3 * np.abs(r3["cp_y"]).max()),
+                     "daf_cp_y": _r(np.abs(r3["cp_y"]).max() / static_peak)},
+            "rigid": {"final_x_T_m": _r(rr["x_T"][-1]), "max_abs_theta_deg": _r(np.degrees(np.abs(rr["theta"]).max())),
+                      "max_abs_cp_x_mm": _r(1e3 * np.abs(rr["cp_x"]).max()),
+                      "max_abs_cp_y_mm": _r(1e3 * np.abs(rr["cp_y"]).max()), "daf_cp_y": None},
+        },
+        "max_abs_dtheta_deg": _r(np.degrees(np.max(np.abs(r3["theta"] - rr["theta"])))),
+        "static_cp_y_mm": _r(1e3 * static_peak),
+    }
+    art["case3"] = {"rigid": rr, "full": r3}
+
+    # -- linear plants --------------------------------------------------------------------
+    progress.stage("5/6 linear plant along the travel")
+    _linear(data, art, fem, crane6, s_cp, L, short)
+
+    # -- chapter 6 benchmark --------------------------------------------------------------
+    progress.stage("6/6 chapter 6 controller benchmark")
+    data["benchmark"] = _benchmark(art, short)
+    return data, art
+
+
+def _linear(data, art, fem, crane6, s_cp, L, short):
+    from ..controllers.shaping import select_mode
+    from ..linearize import linearize, modal_summary, plant_family, pole_migration
+    from ..reduce import ReducedPlant, modal_basis
+
+    n_modes = 10
+    plant = ReducedPlant(modal_basis(fem, n_modes), crane6, planar=True)
+    grid = np.linspace(0.1 * L, 0.9 * L, 9)
+    fam = plant_family(plant, grid)
+    swing = [select_mode(fam.system(i), "swing") for i in range(len(fam))]
+    sys_cp = linearize(plant, s_cp)
+    _, wn, _ = modal_summary(sys_cp)
+    freqs = sorted({round(float(w) / (2 * math.pi), 6) for w in wn if w > 1e-9})
+    mig = [pole_migration(plant, "s", np.linspace(0.05 * L, 0.95 * L, 10 if short else 19)),
+           pole_migration(plant, "m_p", np.linspace(50.0, 1200.0, 12)),
+           pole_migration(plant, "l_p", np.linspace(0.5, 4.0, 12))]
+    sw_cp = select_mode(sys_cp, "swing")
+    data["linear"] = {
+        "n_modes": n_modes, "n_states": int(sys_cp.nstates), "inputs": list(sys_cp.input_labels),
+        "outputs": list(sys_cp.output_labels),
+        "at_cp": {"s_m": _r(s_cp), "swing_hz": _r(sw_cp.f_hz), "natural_frequencies_hz": [_r(f) for f in freqs[:8]]},
+        "rigid_swing_hz": _r(math.sqrt(crane6.g / crane6.l_p * (1 + crane6.m_p / crane6.m_T)) / (2 * math.pi)),
+        "family": {"s_m": [_r(s) for s in grid], "swing_hz": [_r(m.f_hz) for m in swing]},
+        "migration": {m.parameter: {"values": [_r(v) for v in m.values],
+                                    "swing_hz": [_r(f) for f in _swing_branch(m, sw_cp.f_hz)]} for m in mig},
+    }
+    art.update(family=fam, migrations=mig, swing_hz=sw_cp.f_hz)
+
+
+def _swing_branch(m, f0):
+    """Frequencies [Hz] of the tracked pole that starts nearest ``f0``."""
+    fhz = np.abs(m.poles) / (2 * np.pi)
+    up = np.flatnonzero(m.poles[0].imag > 1e-9)
+    j = up[np.argmin(np.abs(fhz[0, up] - f0))]
+    return fhz[:, j]
+
+
+def _benchmark(art, short):
+    """The chapter 6 benchmark through ``gantryctl.design``, if that module is installed."""
+    if importlib.util.find_spec("gantryctl.design") is None:
+        return {"skipped": "gantryctl.design is not installed yet: the chapter 6 controller benchmark is left out"}
+    design = importlib.import_module("gantryctl.design")
+    if not all(hasattr(design, n) for n in ("load_benchmark", "run_benchmark", "with_overrides")):
+        return {"skipped": "gantryctl.design has no load_benchmark / run_benchmark: the benchmark is left out"}
+    bench = design.load_benchmark("benchmark")
+    if short:
+        bench = design.with_overrides(bench, {"t_end": 12.0})
+    # short: the rigid plant only (the flexible runs are the long part)
+    rows = design.run_benchmark(bench, plants=("rigid",) if short else None)
+    scn = bench.scenario
+    results = {r.label: r.result for r in rows if r.result is not None}
+    metrics = {r.label: r.metrics for r in rows if r.metrics is not None}
+    colors = rp_colors(list(dict.fromkeys(r.design for r in rows)))
+    styles = {r.label: (colors[r.design], {"rigid": "--", "flexible": "-"}.get(r.plant, ":")) for r in rows}
+    art["benchmark"] = {"results": results, "metrics": metrics, "target": scn.target, "styles": styles}
+    return {"name": bench.name, "target_m": _r(scn.target), "x_start_m": _r(scn.x_start), "t_end_s": _r(scn.t_end),
+            "runs": {r.label: {"design": r.design, "plant": r.plant, "failed": bool(r.failed),
+                               "metrics": None if r.metrics is None else
+                               {k: (_r(v) if isinstance(v, float) else v) for k, v in r.metrics.to_dict().items()}}
+                     for r in rows}}
+
+
+#: Metrics shown in the benchmark table (keys of ``TransferMetrics.to_dict()``) and units.
+_BENCH_COLUMNS = (("transfer_time_s", "s"), ("position_time_s", "s"), ("peak_swing_deg", "deg"),
+                  ("residual_swing_deg", "deg"), ("overshoot_m", "m"), ("final_position_error_m", "m"),
+                  ("peak_accel_ms2", "m/s^2"), ("peak_force_N", "N"), ("peak_cp_m", "m"), ("cp_daf", "-"))
+
+
+def rp_colors(labels):
+    """One colour per design (the report's palette)."""
+    from ..report import model_colors
+
+    return model_colors(labels)
+
+
+# ----------------------------------------------------------------------------------------
+# text and HTML from ``data`` (and the figures from ``art``)
+# ----------------------------------------------------------------------------------------
+def _f(v, fmt):
+    return "-" if v is None else format(v, fmt)
+
+
+def text_summary(data):
+    """The one-screen text summary of ``data``."""
+    out = []
+    m = data["modes"]
+    out.append(f"== 1. Modal analysis of {data['model']}: first modes (thesis Table 5.1: 6.56 axial, "
+               f"6.65 lateral, 6.78 Hz vertical)")
+    out.append("  " + ", ".join(f"{f:.4f} Hz {t}" for f, t in list(zip(m["frequency_hz"], m["type"]))[:5]))
+    c2 = data["case2"]
+    out.append(f"== 2. Case II: {c2['mass_kg']:g} kg at {c2['speed_m_s']:g} m/s across the top beam (undamped)")
+    for k, v in c2["runs"].items():
+        out.append(f"  {k:<13} c_p vertical: peak {v['peak_cp_y_mm']:7.3f} mm, static {v['static_cp_y_mm']:7.3f} mm, "
+                   f"DAF {v['daf']:6.3f}")
+    c1 = data["case1"]
+    out.append(f"== 3. Case I: trolley at c_p, theta0 = phi0 = 5 deg, {c1['t_end_s']:g} s (Table 5.5)")
+    out.append(f"  {'model':<7} {'f_theta [Hz]':>12} {'f_phi [Hz]':>11} {'max|dtheta| [deg]':>18} {'max|uy(c_p)| [mm]':>18}")
+    for k, v in c1["runs"].items():
+        out.append(f"  {k:<7} {_f(v['f_theta_hz'], '12.4f')} {_f(v['f_phi_hz'], '11.4f')} "
+                   f"{v['max_abs_dtheta_deg']:18.4f} {v['max_abs_cp_y_mm']:18.4f}")
+    out.append("  thesis: rigid 0.4985, cable 0.49, frame 0.495, cable+frame 0.485 Hz (20-s FFT)")
+    c3 = data["case3"]
+    f3, r3 = c3["runs"]["full"], c3["runs"]["rigid"]
+    out.append(f"== 4. Case III: bang-bang {c3['distance_m']:g} m in {c3['duration_s']:g} s "
+               f"({c3['drive_force_N']:.1f} N), full flexibility, {c3['t_end_s']:g} s")
+    out.append(f"  x_T end {f3['final_x_T_m']:.3f} m (rigid {r3['final_x_T_m']:.3f}); max|theta| "
+               f"{f3['max_abs_theta_deg']:.3f} deg (rigid {r3['max_abs_theta_deg']:.3f}); max|dtheta| "
+               f"{c3['max_abs_dtheta_deg']:.4f} deg")
+    out.append(f"  c_p: max|ux| {f3['max_abs_cp_x_mm']:.3f} mm, max|uy| {f3['max_abs_cp_y_mm']:.3f} mm, "
+               f"DAF uy {_f(f3['daf_cp_y'], '.3f')} (static {c3['static_cp_y_mm']:.3f} mm)")
+    li = data["linear"]
+    out.append(f"== 5. Linear plant (chapter 6 crane, m_p = {data['crane_chapter6']['m_p']:g} kg), "
+               f"{li['n_modes']} modes, {li['n_states']} states")
+    out.append(f"  at c_p: swing {li['at_cp']['swing_hz']:.4f} Hz (rigid sqrt(g/l (1+m_p/m_T))/2pi = "
+               f"{li['rigid_swing_hz']:.4f}); frequencies [Hz] "
+               + ", ".join(f"{f:.4f}" for f in li["at_cp"]["natural_frequencies_hz"][:6]))
+    sw = li["family"]["swing_hz"]
+    out.append(f"  swing along the travel {li['family']['s_m'][0]:g}..{li['family']['s_m'][-1]:g} m: "
+               f"{min(sw):.4f}..{max(sw):.4f} Hz")
+    b = data["benchmark"]
+    if "skipped" in b:
+        out.append(f"== 6. Chapter 6 benchmark: skipped ({b['skipped']})")
+    else:
+        out.append(f"== 6. Chapter 6 benchmark ({b['name']}): {b['x_start_m']:g} -> {b['target_m']:g} m, "
+                   f"{b['t_end_s']:g} s")
+        for lab, run in b["runs"].items():
+            mt = run["metrics"] or {}
+            state = "FAILED" if run["failed"] else ("arrived" if mt.get("arrived") else "not arrived")
+            out.append(f"  {lab:<24} {state:<11} transfer {_f(mt.get('transfer_time_s'), '6.2f')} s, residual swing "
+                       f"{_f(mt.get('residual_swing_deg'), '.3g')} deg, peak swing {_f(mt.get('peak_swing_deg'), '.3f')} deg")
+    return "\n".join(out)
+
+
+def build_report(data, art, out_dir):
+    """The HTML report of the demo: the tables from ``data``, the figures from ``art``."""
+    from .. import report as rp
+
+    rep = rp.HTMLReport(f"gantryctl demo: {data['model']}",
+                        subtitle=f"gantryctl {data['gantryctl']}; "
+                                 + ("short run (--short)" if data["short"] else "thesis durations")
+                                 + "; SI units, x along the top beam, y up, z lateral")
+    m = data["modes"]
+    rep.section("1. Modal analysis of the framework",
+                "Thesis Table 5.1 (first three): 6.56 Hz axial, 6.65 Hz lateral, 6.78 Hz vertical.")
+    rep.table(["mode", "f [Hz]", "type", "m_eff x [-]", "m_eff y [-]", "m_eff z [-]"],
+              [[i + 1, f, t, a, b, c] for i, (f, t, a, b, c) in
+               enumerate(zip(m["frequency_hz"], m["type"], m["m_eff_x"], m["m_eff_y"], m["m_eff_z"]))],
+              caption="Natural frequencies, mode types, effective-mass shares", table_id="modes")
+    rep.figure(rp.mode_shapes_figure(art["fem"], art["modes"], n=min(6, len(art["modes"].omega))), "mode_shapes",
+               caption="The first mode shapes on the 3D frame")
+
+    c2 = data["case2"]
+    rep.section("2. Load case II: moving loads",
+                f"{c2['mass_kg']:g} kg crossing the top beam at {c2['speed_m_s']:g} m/s, undamped frame.")
+    rep.table(["load", "peak |uy(c_p)| [mm]", "static peak [mm]", "DAF [-]"],
+              [[k, v["peak_cp_y_mm"], v["static_cp_y_mm"], v["daf"]] for k, v in c2["runs"].items()],
+              table_id="case2")
+    rep.figure(rp.moving_load_figure(art["case2"]), "case2_cp", caption="c_p vertical displacement, dynamic and static")
+
+    c1 = data["case1"]
+    rep.section("3. Load case I: the crane at c_p, rigid vs flexible",
+                f"theta0 = phi0 = {c1['theta0_deg']:g} deg, {c1['t_end_s']:g} s; thesis Table 5.5: rigid 0.4985, "
+                "cable 0.49, frame 0.495, cable+frame 0.485 Hz.")
+    rep.table(["model", "f_theta [Hz]", "f_phi [Hz]", "max |theta - theta_rigid| [deg]", "max |uy(c_p)| [mm]"],
+              [[k, v["f_theta_hz"], v["f_phi_hz"], v["max_abs_dtheta_deg"], v["max_abs_cp_y_mm"]]
+               for k, v in c1["runs"].items()], table_id="case1")
+    rep.figure(rp.time_histories_figure(art["case1"], ("theta", "phi", "cp_y")), "case1_histories",
+               caption="Swing angles and the c_p deflection (rigid model dashed)")
+    rep.figure(rp.spectra_figure(art["case1"], "theta", fmax=1.5), "case1_spectrum",
+               caption="Spectrum of the in-plane swing, peaks labelled")
+
+    c3 = data["case3"]
+    rep.section("4. Load case III: a bang-bang move",
+                f"{c3['drive_force_N']:.1f} N bang-bang over {c3['distance_m']:g} m in {c3['duration_s']:g} s "
+                f"from x_T = {c3['x0_m']:g} m; {c3['t_end_s']:g} s.")
+    rep.table(["model", "final x_T [m]", "max |theta| [deg]", "max |ux(c_p)| [mm]", "max |uy(c_p)| [mm]", "DAF uy [-]"],
+              [[k, v["final_x_T_m"], v["max_abs_theta_deg"], v["max_abs_cp_x_mm"], v["max_abs_cp_y_mm"], v["daf_cp_y"]]
+               for k, v in c3["runs"].items()], table_id="case3")
+    rep.figure(rp.time_histories_figure(art["case3"], ("x_T", "theta", "f_drive", "x_T_ddot", "cp_x", "cp_y")),
+               "case3_histories", caption="Trolley, swing, drive force and c_p (rigid model dashed)")
+    rep.figure(rp.spectra_figure(art["case3"], "theta", fmax=1.5), "case3_spectrum",
+               caption="Spectrum of the swing during and after the move")
+
+    li = data["linear"]
+    rep.section("5. The linear plant along the travel",
+                f"Chapter 6 crane (m_p = {data['crane_chapter6']['m_p']:g} kg), planar swing, "
+                f"{li['n_modes']} frame modes, {li['n_states']} states; input {', '.join(li['inputs'])}.")
+    rep.table(["trolley position s [m]", "swing frequency [Hz]"],
+              [[s, f] for s, f in zip(li["family"]["s_m"], li["family"]["swing_hz"])],
+              caption=f"Swing pole along the travel (rigid crane: {li['rigid_swing_hz']} Hz)", table_id="linear")
+    rep.table(["parameter", "values", "swing frequency [Hz]"],
+              [[p, f"{v['values'][0]:g}..{v['values'][-1]:g}", f"{min(v['swing_hz']):.6g}..{max(v['swing_hz']):.6g}"]
+               for p, v in li["migration"].items()], caption="Swing pole over the sweeps", table_id="migration")
+    rep.figure(rp.bode_family_figure(art["family"], outputs=("theta", "cp_x", "cp_y")), "bode_family", caption="Bode diagrams, colour = trolley position")
+    rep.figure(rp.step_family_figure(art["family"], outputs=("x_T", "theta", "cp_y")), "step_family", caption="Step responses, colour = trolley position")
+    rep.figure(rp.pole_migration_figure(art["migrations"], swing_hz=art["swing_hz"]), "pole_migration",
+               caption="Poles along the travel, over payload mass and cable length")
+
+    b = data["benchmark"]
+    rep.section("6. Chapter 6 controller benchmark")
+    if "skipped" in b:
+        rep.paragraph(f"Skipped: {b['skipped']}.", note=True)
+    else:
+        bm = art["benchmark"]
+        rep.paragraph(f"Benchmark {b['name']!r} (designs/benchmark.toml): transfer from {b['x_start_m']:g} m to "
+                      f"{b['target_m']:g} m, {b['t_end_s']:g} s; metrics as defined in docs/metrics.md.")
+        rep.table(["run", "status"] + [f"{k} [{u}]" for k, u in _BENCH_COLUMNS],
+                  [[lab, "FAILED" if run["failed"] else ("arrived" if (run["metrics"] or {}).get("arrived")
+                                                         else "not arrived")]
+                   + [(run["metrics"] or {}).get(k) for k, _ in _BENCH_COLUMNS] for lab, run in b["runs"].items()],
+                  caption="Transfer metrics of every design on every plant", table_id="benchmark")
+        if bm["results"]:
+            rep.figure(rp.closed_loop_figure(bm["results"], target=bm["target"], styles=bm["styles"],
+                                             signals=("x_T", "theta", "x_T_ddot", "cp_y")),
+                       "benchmark_closed_loop",
+                       caption="Closed-loop transfers: one colour per design; rigid crane dashed, flexible solid")
+    rep.data(data)
+    page = rep.write(out_dir)
+    rdir = Path(out_dir) / "results"
+    rdir.mkdir(exist_ok=True)
+    for case in ("case1", "case3"):
+        for lab, r in art[case].items():
+            r.save(rdir / f"{case}_{lab}.npz")
+    return page
 
 
 def run(args):
     """Run ``gantryctl demo``."""
-    t_start = time.perf_counter()
-    model = load_model(args.model)
-    fem = assemble(model.frame)
-    _section("1. Modal analysis of the framework")
-    print(modal_table(model.name, modal_analysis(fem, args.modes)))
-    print("Thesis Table 5.1 (first three): 6.56 Hz axial, 6.65 Hz lateral, 6.78 Hz vertical")
+    from ..report import check_output_dir
 
-    _section("2. Load case II: 1200 kg at 1 m/s across the top beam (undamped)")
-    L = model.frame.top_beam_length
-    traj = ConstantVelocity(0.0, 1.0)
-    for kind, kw in (("moving force", {"force": (0.0, -1200.0 * 9.81, 0.0)}), ("moving mass", {"mass": 1200.0})):
-        r = simulate_moving_load(fem, traj, dt=0.005, t_end=L - 1e-6, progress=False, **kw)
-        dy = np.abs(r.cp[:, 1]).max()
-        sy = np.abs(r.cp_static[:, 1]).max()
-        print(f"  {kind:<13} c_p vertical: peak {1e3 * dy:7.3f} mm, static {1e3 * sy:7.3f} mm, DAF {dy / sy:6.3f}")
-
-    t1 = 10.0 if args.quick else 20.0
-    _section(f"3. Load case I: trolley at c_p, theta0 = phi0 = 5 deg, {t1:g} s (Table 5.5)")
-    runs = {f: run_crane(fem, THESIS_CRANE, theta0=math.radians(5), phi0=math.radians(5), t_end=t1,
-                         flexibility=f, progress=False) for f in ("rigid", "cable", "frame", "full")}
-    print(f"  {'model':<8} {'f_theta [Hz]':>12} {'f_phi [Hz]':>11} {'max |dtheta| [deg]':>19} {'max |uy(c_p)| [mm]':>19}")
-    for f, r in runs.items():
-        s = crane_summary(r, rigid=runs["rigid"] if f != "rigid" else None)
-        print(f"  {f:<8} {s.get('f_theta_hz', float('nan')):12.4f} {s.get('f_phi_hz', float('nan')):11.4f} "
-              f"{s.get('max_abs_delta_theta_deg', 0.0):19.4f} {1e3 * s.get('max_abs_cp_uy_m', 0.0):19.4f}")
-    print("  thesis: rigid 0.4985, cable 0.49, frame 0.495, cable+frame 0.485 Hz (20-s FFT)")
-
-    t3 = 16.0 if args.quick else 30.0
-    _section(f"4. Load case III: bang-bang drive over 6 m in 13 s, full flexibility, {t3:g} s")
-    drive = BangBang.for_distance(6.0, THESIS_CRANE.m_T + THESIS_CRANE.m_p, 13.0)
-    r3 = run_crane(fem, THESIS_CRANE, drive=drive, x0=1.0, t_end=t3, progress=False)
-    rr = run_crane(fem, THESIS_CRANE, drive=drive, x0=1.0, t_end=t3, flexibility="rigid", progress=False)
-    s3 = crane_summary(r3, rigid=rr, frame=fem)
-    print(f"  drive force {drive.force:.1f} N; trolley ends at x_T = {r3['x_T'][-1]:.3f} m "
-          f"(rigid model {rr['x_T'][-1]:.3f} m)")
-    print(f"  max |theta| {s3['max_abs_theta_deg']:.3f} deg (rigid {np.degrees(np.abs(rr['theta']).max()):.3f}), "
-          f"max |dtheta| {s3['max_abs_delta_theta_deg']:.4f} deg")
-    print(f"  c_p: max |ux| {1e3 * s3['max_abs_cp_ux_m']:.3f} mm, max |uy| {1e3 * s3['max_abs_cp_uy_m']:.3f} mm"
-          f" (thesis DAF vertical {s3.get('daf_cp_uy') or float('nan'):.3f})")
-
-    _section("5. Linear plant at c_p (chapter 6 crane: m_p = 200 kg), 10 frame modes")
+    t0 = time.perf_counter()
+    out = check_output_dir(args.out, field="--out")
+    prog = _Progress(7, enabled=not args.no_progress)
     try:
-        from ..linearize import linear_plant, modal_summary
-    except ImportError:  # pragma: no cover - the linearization module is optional here
-        print("  (gantryctl.linearize not available)")
-    else:
-        crane6 = CraneParams(m_T=50.0, m_p=200.0, l_p=1.0, k=2.5e5)
-        sys = linear_plant(fem, 0.5 * L, n_modes=10, crane=crane6, planar=True)
-        poles, wn, zeta = modal_summary(sys)
-        print(f"  states {sys.nstates}, inputs {list(sys.input_labels)}, outputs {list(sys.output_labels)}")
-        freqs = sorted({round(float(w) / (2 * math.pi), 4) for w in wn if w > 1e-6})
-        print(f"  natural frequencies [Hz]: {', '.join(f'{f:.4f}' for f in freqs[:8])}")
-        print("  (the slowest is the free trolley rocking in the dip its own weight makes at c_p)")
-        print(f"  rigid-crane reference: sqrt(g/l (1 + m_p/m_T))/2pi = "
-              f"{math.sqrt(9.81 / 1.0 * (1 + 200 / 50)) / (2 * math.pi):.4f} Hz")
-    print(f"\n(done in {time.perf_counter() - t_start:.1f} s)")
+        data, art = compute(args, prog)
+        prog.stage("writing the report")
+        page = build_report(data, art, out)
+    finally:
+        prog.close()
+    data["report"] = str(page)
+    data["runtime_s"] = round(time.perf_counter() - t0, 2)
+    data["stage_seconds"] = {k: v for k, v in prog.seconds.items() if k is not None}
+    if args.json:
+        print(json.dumps(data, indent=1))
+        if "skipped" in data["benchmark"]:
+            print(f"note: {data['benchmark']['skipped']}", file=sys.stderr)
+        return 0
+    print(text_summary(data))
+    if "skipped" in data["benchmark"]:
+        print(f"note: {data['benchmark']['skipped']}")
+    print(f"\nreport: {page}  (done in {data['runtime_s']:.1f} s)")
     return 0
