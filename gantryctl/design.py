@@ -60,8 +60,8 @@ class Key:
 
     Parameters
     ----------
-    kind : {"number", "int", "bool", "str", "strings", "table"}
-        TOML type (``"strings"``: a list of strings; ``"table"``: a table of numbers).
+    kind : {"number", "int", "bool", "str", "strings", "numbers", "table"}
+        TOML type (``"strings"``, ``"numbers"``: lists; ``"table"``: a table of numbers).
     default : object
         Value when the key is absent (``None``: absent means "derived", see ``doc``).
     unit : str, optional
@@ -74,6 +74,8 @@ class Key:
         Allowed strings (for ``"str"`` and each item of ``"strings"``).
     doc : str, optional
         Meaning of the key.
+    size : int, optional
+        Length of a ``"numbers"`` list.
     """
 
     kind: str
@@ -85,6 +87,7 @@ class Key:
     hi_open: bool = False
     choices: tuple = None
     doc: str = ""
+    size: int = None
 
     def range_text(self):
         """The allowed values as text (for messages and docs)."""
@@ -102,6 +105,8 @@ class Key:
                 ")" if self.hi_open or self.hi is None else "]")
         if self.kind == "table":
             return "table of numbers >= 0"
+        if self.kind == "numbers":
+            return f"{self.size} numbers" if self.lo is None else f"{self.size} numbers >= {self.lo:g}"
         return "text"
 
     def check(self, value, field):
@@ -153,6 +158,14 @@ class Key:
             if len(set(value)) != len(value):
                 raise GantryError("repeated entries", field=field, value=value, expected="each entry once")
             return tuple(value)
+        if k == "numbers":
+            if (not isinstance(value, list) or len(value) != self.size
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+                raise GantryError(f"must be a list of {self.size} numbers", field=field, value=value, expected=exp)
+            vals = tuple(float(v) for v in value)
+            if not all(math.isfinite(v) for v in vals) or (self.lo is not None and min(vals) < self.lo):
+                raise GantryError("out of range", field=field, value=value, expected=exp)
+            return vals
         if k == "table":
             if not isinstance(value, dict):
                 raise GantryError("must be a table", field=field, value=value, expected=exp)
@@ -411,12 +424,256 @@ def _validate_shaper(spec_raw, values, path):
         raise GantryError("method = 'frequency' needs f_hz", field=f"{path}.f_hz", expected="(0, 100] Hz")
 
 
+# -- references for the feedback controllers ----------------------------------------------
+class _SampledReference:
+    """A trolley reference ``r(t)`` [m] tabulated on the controller's sample grid.
+
+    The controllers ask for ``r`` at ``t_k = k Ts`` only; one vectorised evaluation of a
+    :class:`~gantryctl.loads.Trajectory` up front replaces a per-sample call (about 1 ms
+    each), exact at the sample times (linear in between).
+    """
+
+    def __init__(self, traj, t_end, Ts):
+        t = np.arange(int(math.ceil(t_end / Ts)) + 2) * Ts
+        self.t, self.x = t, np.asarray(traj.evaluate(t)[0], dtype=float)
+
+    def __call__(self, t):
+        return float(np.interp(t, self.t, self.x))
+
+
+def _reference(c, ctx, field_path="controller.reference"):
+    """The position reference of a feedback design: a step to the target or the trapezoid."""
+    scn = ctx.scenario
+    if c["reference"] == "step":
+        return float(scn.target), {"reference": "step", "target_m": scn.target}
+    from .controllers.pid import transfer_reference
+
+    tr = transfer_reference(ctx.crane, x0=scn.x_start, distance=scn.distance, v_max=c["ref_v_max"])
+    return _SampledReference(tr, scn.t_end, scn.sample_time), {
+        "reference": "trapezoid timed to the swing period", "ref_v_max_ms": c["ref_v_max"]}
+
+
+_REF_KEYS = {
+    "reference": Key("str", None, choices=("step", "trapezoid"),
+                     doc="position reference: a step to the target, or a trapezoid from x_start with ramps of "
+                         "one swing period (pid.transfer_reference); default: step for basis = thesis, "
+                         "trapezoid for tuned"),
+    "ref_v_max": Key("number", 2.0, "m/s", 0.0, 20.0, lo_open=True, doc="reference = trapezoid: coasting speed"),
+}
+
+
+# -- PID ----------------------------------------------------------------------------------
+_PID_KEYS = {
+    "gains": Key("str", "tuned", choices=("thesis", "tuned", "explicit"),
+                 doc="thesis: Table 6.4 (pid.thesis_gains); tuned: discrete pole placement (pid.tuned_pid); "
+                     "explicit: position / sway below"),
+    "scaled": Key("bool", True, doc="gains = thesis: apply the scaling G = {0.8, 0.05, 0.2}"),
+    "position": Key("numbers", None, "SI", size=3, doc="gains = explicit: (kp, ki, kd) of the position loop"),
+    "sway": Key("numbers", None, "SI", size=3, doc="gains = explicit: (kp, ki, kd) of the anti-sway loop"),
+    "pole": Key("number", 3.0, "1/s", 0.0, 100.0, lo_open=True, doc="gains = tuned: trolley pole magnitude a"),
+    "zeta": Key("number", 0.7, "-", 0.0, 1.0, lo_open=True, hi_open=True, doc="gains = tuned: swing damping ratio"),
+    **_REF_KEYS,
+    "setpoint_weights": Key("numbers", None, "-", 0.0, size=2,
+                            doc="(b, c) in [0, 1]; default (1, 0) (Eq. 40), (0, 0) for gains = tuned (I-PD)"),
+    "u_max": Key("number", None, "input unit", 0.0, None, lo_open=True,
+                 doc="controller output limit; default: the drive's a_max for an acceleration command, none else"),
+    "derivative": Key("str", "sensor", choices=("sensor", "difference"), doc="derivative from the rates or differences"),
+    "filter_time": Key("number", None, "s", 0.0, 10.0, doc="derivative filter time constant (none by default)"),
+    "anti_windup": Key("str", "back-calculation", choices=("back-calculation", "clamping", "none"),
+                       doc="anti-windup scheme"),
+}
+_PID_ONLY = {"scaled": ("thesis",), "position": ("explicit",), "sway": ("explicit",), "pole": ("tuned",),
+             "zeta": ("tuned",)}
+
+
+def _validate_pid(raw, v, path):
+    _check_method_keys(raw, v["gains"], _PID_ONLY, path)
+    if v["gains"] == "explicit" and v["position"] is None:
+        raise GantryError("gains = 'explicit' needs position = [kp, ki, kd]", field=f"{path}.position",
+                          expected="3 numbers")
+    if v["setpoint_weights"] is not None and max(v["setpoint_weights"]) > 1.0:
+        raise GantryError("out of range", field=f"{path}.setpoint_weights", value=list(v["setpoint_weights"]),
+                          expected="2 numbers in [0, 1]")
+
+
+def _build_pid(spec, ctx):
+    from .controllers import pid
+
+    c = spec.controller
+    scn = ctx.scenario
+    inp = spec.drive.input_name
+    ref, rinfo = _reference(dict(c, reference=c["reference"] or ("trapezoid" if c["gains"] == "tuned" else "step")),
+                            ctx)
+    u_max = c["u_max"]
+    if u_max is None and inp == "a_x":
+        u_max = spec.drive.a_max if math.isfinite(spec.drive.a_max) else None
+    kw = dict(sample_time=scn.sample_time, reference=ref, sensors=scn.sensors, derivative=c["derivative"],
+              filter_time=c["filter_time"], anti_windup=c["anti_windup"])
+    if c["gains"] == "tuned":
+        if inp != "a_x":
+            raise GantryError("the tuned PID commands an acceleration", field="drive.kind", value=spec.drive.kind,
+                              expected="'acceleration'").with_source(spec.source)
+        ctl = ctx.cache.get("pid")
+        if ctl is None:
+            ctl = ctx.cache["pid"] = pid.tuned_pid(ctx.crane, a=c["pole"], zeta=c["zeta"], u_max=u_max,
+                                                   setpoint_weights=c["setpoint_weights"] or (0.0, 0.0), **kw)
+        pos, sway = ctl.position, ctl.sway
+    else:
+        if c["gains"] == "thesis":
+            pos, sway = pid.thesis_gains(scaled=c["scaled"])
+        else:
+            pos, sway = c["position"], c["sway"]
+        ctl = pid.PIDCraneController(pos, sway, input=inp, u_max=u_max,
+                                     setpoint_weights=c["setpoint_weights"] or (1.0, 0.0), **kw)
+        pos, sway = ctl.position, ctl.sway
+    info = {"position_gains": dataclasses.asdict(pos), "sway_gains": dataclasses.asdict(sway), "input": inp,
+            "u_max": u_max, **rinfo}
+    return Plan(controller=ctl, info=info)
+
+
+# -- LQR / LQG ----------------------------------------------------------------------------
+_LQG_KEYS = {
+    "modes": Key("numbers", (0.0, 2.0, 6.0), "-", 0.0, size=3,
+                 doc="0-based frame modes of the design model (lqr.select_modes gives 0, 2, 6)"),
+    "n_candidates": Key("int", 12, "-", 1, 100, doc="modal basis the indices refer to"),
+    "rayleigh_zeta": Key("number", 0.005, "-", 0.0, 0.2, doc="Rayleigh damping of the design model's frame"),
+    "grid_points": Key("int", 13, "-", 2, 200, doc="schedule positions over the top beam"),
+    "q_x": Key("number", 400.0, "1/m^2", 0.0, None, doc="weight on x_T - r"),
+    "q_theta": Key("number", 2500.0, "1/rad^2", 0.0, None, doc="weight on theta"),
+    "q_x_dot": Key("number", 4.0, "s^2/m^2", 0.0, None, doc="weight on x_T_dot"),
+    "q_theta_dot": Key("number", 25.0, "s^2/rad^2", 0.0, None, doc="weight on theta_dot"),
+    "q_integral": Key("number", 100.0, "1/(m s)^2", 0.0, None, doc="weight on the position integral"),
+    "r": Key("number", 1.6e-5, "1/N^2", 0.0, None, lo_open=True, doc="input weight (1/250^2)"),
+    "estimator": Key("str", "kalman", choices=("kalman",), doc="state estimate (LQG, steady-state Kalman filter)"),
+    "measurement_noise": Key("table", {}, "sensor unit",
+                             doc="assumed sensor standard deviations of the filter (default 1 mm, 1 mrad)"),
+    "input_noise": Key("number", 10.0, "N", 0.0, None, lo_open=True, doc="assumed input disturbance of the filter"),
+    "u_max": Key("number", None, "N", 0.0, None, lo_open=True, doc="controller output limit (default drive f_max)"),
+    **_REF_KEYS,
+}
+
+
+def _build_lqg(spec, ctx):
+    from .controllers import lqr
+    from .linearize import plant_family
+
+    c = spec.controller
+    scn = ctx.scenario
+    if spec.drive.input_name != "f_x":
+        raise GantryError("the LQG design model takes the drive force", field="drive.kind", value=spec.drive.kind,
+                          expected="'force'").with_source(spec.source)
+    sensors = tuple(s for s in scn.sensors if s in ("x_T", "theta", "cp_x"))
+    if "x_T" not in sensors:
+        raise GantryError("the LQG needs x_T among the sensors", field="scenario.sensors", value=list(scn.sensors),
+                          expected="x_T, theta [, cp_x]").with_source(spec.source)
+    design = ctx.cache.get("lqr")
+    if design is None:
+        modes = [int(m) for m in c["modes"]]
+        dp = lqr.design_plant(ctx.frame, ctx.crane, modes, n_candidates=c["n_candidates"],
+                              rayleigh_zeta=c["rayleigh_zeta"])
+        fam = plant_family(dp, np.linspace(0.0, scn.length, c["grid_points"]))
+        q = {"x_T": c["q_x"], "theta": c["q_theta"], "x_T_dot": c["q_x_dot"], "theta_dot": c["q_theta_dot"]}
+        design = ctx.cache["lqr"] = lqr.ScheduledLQR(fam, sample_time=scn.sample_time, q=q, r=c["r"],
+                                                     q_integral=c["q_integral"], travel=(0.0, scn.length))
+    ref, rinfo = _reference(dict(c, reference=c["reference"] or "trapezoid"), ctx)
+    u_max = c["u_max"] if c["u_max"] is not None else (spec.drive.f_max if math.isfinite(spec.drive.f_max) else None)
+    noise = [c["measurement_noise"].get(s, {"x_T": 1e-3, "theta": 1e-3}.get(s, 1e-5)) for s in sensors]
+    ctl = lqr.LQGController(design, sensors=sensors, measurement_noise=noise, input_noise=c["input_noise"],
+                            reference=ref, u_max=u_max)
+    info = {"modes": [int(m) for m in c["modes"]], "grid_points": c["grid_points"], "sensors": list(sensors),
+            "gain_mid_span": design.gain(scn.length / 2).tolist(), "u_max_N": u_max, **rinfo}
+    return Plan(controller=_Sensors(ctl, sensors), info=info)
+
+
+class _Sensors:
+    """A controller run with its own sensor subset (the simulator passes ``sensors``)."""
+
+    def __init__(self, ctl, sensors):
+        self.ctl, self.sensors = ctl, tuple(sensors)
+        self.inputs, self.sample_time = ctl.inputs, ctl.sample_time
+
+    def reset(self):
+        self.ctl.reset()
+
+    def __call__(self, t, y):
+        return self.ctl(t, y)
+
+
+# -- fuzzy --------------------------------------------------------------------------------
+_FUZZY_KEYS = {
+    "position_rules": Key("str", "corrected", choices=("thesis", "corrected"),
+                          doc="Table 6.2 as printed or made antisymmetric (fuzzy.position_design)"),
+    "antisway_rules": Key("str", "corrected", choices=("thesis", "corrected"),
+                          doc="Table 6.3 as printed (one row repeated) or the full diagonal table"),
+    "position_gains": Key("numbers", (0.9, 0.07, 300.0), "1/m, s/m, input unit", 0.0, size=3,
+                          doc="(G1, G2, G3) of the position FLC; thesis G = {0.9, 0.07, 300}"),
+    "antisway_gains": Key("numbers", (0.9, 0.07, 300.0), "1/rad, s/rad, input unit", 0.0, size=3,
+                          doc="(G1, G2, G3) of the anti-sway FLC (the thesis gives one set)"),
+    "u_max": Key("number", None, "input unit", 0.0, None, lo_open=True,
+                 doc="saturation of the summed command; default the drive's f_max (force) or a_max"),
+    "table_points": Key("int", 201, "-", 3, 2001, doc="lookup-table nodes per input (odd)"),
+}
+
+
+class _Quiet:
+    """Run a controller with a warning category silenced (the fuzzy inputs' clipping
+    warning is expected on an 11 m move: the error universe ends at 1/G1)."""
+
+    def __init__(self, ctl, category):
+        self.ctl, self.category = ctl, category
+        self.inputs, self.sensors, self.sample_time = ctl.inputs, ctl.sensors, ctl.sample_time
+
+    def reset(self):
+        self.ctl.reset()
+
+    def __call__(self, t, y):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", self.category)
+            return self.ctl(t, y)
+
+
+def _build_fuzzy(spec, ctx):
+    from .controllers import fuzzy
+
+    c = spec.controller
+    scn = ctx.scenario
+    inp = spec.drive.input_name
+    if c["table_points"] % 2 == 0:
+        raise GantryError("must be odd", field="controller.table_points", value=c["table_points"],
+                          expected="an odd integer").with_source(spec.source)
+    u_max = c["u_max"]
+    if u_max is None:
+        lim = spec.drive.f_max if inp == "f_x" else spec.drive.a_max
+        u_max = lim if math.isfinite(lim) else None
+    for k in ("position_gains", "antisway_gains"):
+        if min(c[k]) <= 0:
+            raise GantryError("gains must be > 0", field=f"controller.{k}", value=list(c[k]),
+                              expected="3 numbers > 0").with_source(spec.source)
+    ctl = fuzzy.FuzzyCraneController(scn.target, scn.sample_time,
+                                     position_design=fuzzy.position_design(c["position_rules"]),
+                                     antisway_design=fuzzy.antisway_design(c["antisway_rules"]),
+                                     position_gains=fuzzy.FuzzyGains(*c["position_gains"]),
+                                     antisway_gains=fuzzy.FuzzyGains(*c["antisway_gains"]), input_name=inp,
+                                     u_max=u_max, table_points=c["table_points"])
+    info = {"position_rules": c["position_rules"], "antisway_rules": c["antisway_rules"],
+            "position_gains": list(c["position_gains"]), "antisway_gains": list(c["antisway_gains"]),
+            "u_max": u_max, "input": inp, "reference": "constant target", "target_m": scn.target}
+    return Plan(controller=_Quiet(ctl, fuzzy.FuzzyInputClipped), info=info)
+
+
 #: Controller kinds by ``[design] kind``.
 KINDS = {
     "shaper": ControllerKind("shaper", "gantryctl.controllers.shaping", _SHAPER_KEYS, ("acceleration",),
                              _build_shaper),
+    "pid": ControllerKind("pid", "gantryctl.controllers.pid", _PID_KEYS, ("acceleration", "velocity", "force"),
+                          _build_pid),
+    "fuzzy": ControllerKind("fuzzy", "gantryctl.controllers.fuzzy", _FUZZY_KEYS, ("force", "acceleration"),
+                            _build_fuzzy),
+    "lqr": ControllerKind("lqr", "gantryctl.controllers.lqr", _LQG_KEYS, ("force",), _build_lqg),
 }
-_VALIDATORS = {"shaper": _validate_shaper}
+_VALIDATORS = {"shaper": _validate_shaper, "pid": _validate_pid}
 
 
 # ----------------------------------------------------------------------------------------
@@ -1014,7 +1271,7 @@ def run_one(spec, plant, *, cache=None):
     try:
         if plan.controller is not None:
             res = sim.run(_initial(scn), scn.t_end, controller=plan.controller, sample_time=scn.sample_time,
-                          sensors=scn.sensors, noise=scn.noise or None, seed=scn.seed, record_every=scn.record_every)
+                          sensors=getattr(plan.controller, "sensors", None) or scn.sensors, noise=scn.noise or None, seed=scn.seed, record_every=scn.record_every)
         else:
             res = sim.run(_initial(scn), scn.t_end, inputs=plan.inputs, record_every=scn.record_every)
     except SimulationError as exc:
@@ -1108,10 +1365,10 @@ _COLUMNS = (
     ("residual_swing_deg", "residual swing [deg]"),
     ("overshoot_m", "overshoot [m]"),
     ("final_position_error_m", "final error [m]"),
-    ("peak_accel_ms2", "peak |x''| [m/s^2]"),
-    ("peak_force_N", "peak |f| [N]"),
+    ("peak_accel_ms2", "peak abs x'' [m/s^2]"),
+    ("peak_force_N", "peak abs f [N]"),
     ("control_effort", "effort int u^2 dt"),
-    ("peak_cp_m", "peak |cp_y| [mm]"),
+    ("peak_cp_m", "peak abs cp_y [mm]"),
     ("cp_daf", "c_p DAF [-]"),
 )
 

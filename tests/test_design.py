@@ -1,0 +1,209 @@
+"""Design files and the chapter 6 benchmark (gantryctl/design.py, gantryctl design).
+
+References: the drive limit |x_T''| <= a_max and the target (exact for an open-loop
+shaped bang-bang through an acceleration drive); the closed-form residual swing of a
+shaped command on the linear pendulum, (a/g) |1 - 2 e^{-i w t_a} + e^{-2 i w t_a}| V(w)/100
+with the shaper's Singer-Seering residual V (an independent reference: no simulation);
+the schemas (every key documented in docs/designs.md); error messages naming the field.
+"""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gantryctl import design as dz
+from gantryctl.cli import main
+from gantryctl.errors import GantryError
+
+SHAPERS = ("zvdd_thesis", "zvdd_tuned")
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "designs.md"
+
+
+@pytest.fixture(scope="module")
+def shaper_flexible_rows():
+    return {name: dz.run_design(dz.load(name), ["flexible"])[0] for name in SHAPERS}
+
+
+@pytest.mark.parametrize("name", SHAPERS)
+def test_shaped_transfer_on_the_flexible_nonlinear_plant_keeps_the_limit_and_arrives(shaper_flexible_rows, name):
+    """Full nonlinear FE crane: |x_T''| <= 1 m/s^2 (to 1e-9: the drive clips the shaped
+    staircase, whose levels are convex combinations of +-1), the trolley ends at the target
+    to 1e-9 m with no overshoot, and the run stays on the beam."""
+    row = shaper_flexible_rows[name]
+    scn = row.info["scenario"]
+    res, m = row.result, row.metrics
+    assert not row.failed and not res.truncated
+    assert scn["x_start"] == 0.5 and scn["target"] == 11.5 and scn["top_beam_length"] == 12.0
+    assert np.max(np.abs(res["x_T_ddot"])) <= 1.0 + 1e-9
+    assert m.peak_accel_ms2 == pytest.approx(1.0, abs=1e-9)
+    assert abs(res["x_T"][-1] - 11.5) < 1e-9 and m.overshoot_m < 1e-9
+    assert math.isfinite(m.position_time_s)
+    # the flexible frame: c_p sags under the crane, DAF against the static influence line
+    assert m.peak_cp_m > 5e-4 and 1.0 <= m.cp_daf < 1.2
+
+
+def _closed_form_residual_deg(row, scn):
+    """(a/g) |sum_k s_k e^{-i w t_k}| V / 100 of the bang-bang and the shaper [deg], with
+    w = sqrt(g / rho), rho = l_p (+ m_p g / k for the elastic cable)."""
+    d = row.info["design"]
+    from gantryctl.controllers.shaping import Shaper
+
+    sh = Shaper(d["times_s"], d["amplitudes"], d["frequency_hz"], d["damping"])
+    crane = dz._frame_and_crane(scn.values)[1]
+    rho = crane.l_p + (0.0 if scn.values["cable"] == "rigid" else crane.m_p * crane.g / crane.k)
+    w = math.sqrt(crane.g / rho)
+    t_sw = np.asarray(d["reference_switch_times_s"])  # +a at 0, -a at t_a, 0 at 2 t_a
+    jumps = np.array([1.0, -2.0, 1.0]) * d["reference_a_max"]
+    unshaped = abs(np.sum(jumps * np.exp(-1j * w * t_sw))) / crane.g
+    return math.degrees(unshaped * sh.residual_vibration(w / (2 * math.pi)) / 100.0), math.degrees(unshaped)
+
+
+def test_zvdd_residual_swing_on_the_rigid_crane_matches_the_closed_form():
+    """Rigid crane, no initial swing. The printed Table 6.1 ZVDD (0.8634 Hz) leaves
+    V = 23.7 % of the unshaped bang-bang's swing at the pendulum frequency (0.4965 Hz with
+    the stretched cable). The simulated free swing after the command has ended (energy
+    amplitude; nonlinear pendulum, elastic cable) equals the closed form to 4 % (observed
+    4.389 vs 4.442 deg, 1.2 %: the swing reaches 10 deg during the move, the nonlinear
+    terms are O(theta^2)). The ZVDD designed from the plant cancels the linear residual
+    (closed form 8e-11 deg); the simulated one, 0.0135 deg, is the nonlinear remainder,
+    below 1e-3 of the unshaped 18.7 deg (observed 7.2e-4)."""
+    out = {}
+    for name in SHAPERS:
+        spec = dz.with_overrides(dz.load(name), {"theta0_deg": 0.0, "plants": ["rigid"]})
+        row = dz.run_design(spec)[0]
+        ref, unshaped = _closed_form_residual_deg(row, spec.scenario)
+        res, w = row.result, dz.swing_omega(spec.scenario, dz._frame_and_crane(spec.scenario.values)[1])
+        after = res.time > res.info["switch_times"][-1]  # the command has ended: free swing
+        amp = np.degrees(np.max(np.hypot(res["theta"][after], res["theta_dot"][after] / w)))
+        # the metric's window opens inside the 1 cm band, before the last step of the command
+        assert row.metrics.residual_swing_deg >= amp * (1 - 1e-9)
+        out[name] = (amp, ref, unshaped)
+    sim, ref, unshaped = out["zvdd_thesis"]
+    assert unshaped > 5.0  # the unshaped 11 m bang-bang leaves several degrees
+    assert ref == pytest.approx(0.237 * unshaped, rel=0.01)  # V at the stretched-cable 0.4965 Hz
+    assert sim == pytest.approx(ref, rel=0.04)
+    sim, ref, unshaped = out["zvdd_tuned"]
+    assert ref < 1e-6 * unshaped
+    assert sim < 1e-3 * unshaped
+
+
+def test_the_initial_swing_stays_under_open_loop_shaping():
+    """With the benchmark's theta0 = 5 deg the plant-designed ZVDD leaves the free swing of
+    the initial condition: 5 deg (to 1 %) after arrival, whatever the transfer did."""
+    row = dz.run_design(dz.load("zvdd_tuned"), ["rigid"])[0]
+    assert row.metrics.residual_swing_deg == pytest.approx(5.0, rel=0.01)
+
+
+def test_tuned_pid_reaches_the_target_within_the_drive_limits_on_the_flexible_plant():
+    """pid_tuned (acceleration command, |a_x| <= 1 m/s^2) on the full nonlinear FE crane with
+    the 5 deg initial swing: arrives (1 cm, 0.1 deg), overshoot < 1 mm, |x_T''| <= 1 m/s^2."""
+    row = dz.run_design(dz.load("pid_tuned"), ["flexible"])[0]
+    m = row.metrics
+    assert not row.failed and m.arrived
+    assert m.overshoot_m < 1e-3
+    assert np.max(np.abs(row.result["x_T_ddot"])) <= 1.0 + 1e-9
+    assert m.transfer_time_s < 12.0
+
+
+def test_thesis_pid_gains_run_off_the_beam_and_are_a_failed_row():
+    """Thesis Table 6.4 gains read as a velocity command: the 11 m step overshoots past
+    the beam end; the simulator truncates the run and the row is FAILED."""
+    row = dz.run_design(dz.load("pid_thesis"), ["rigid"])[0]
+    assert row.failed and "end of the top beam" in row.message
+    assert row.result.time[-1] < 30.0
+
+
+def test_cli_json_keys_and_plot(tmp_path, capsys):
+    png = tmp_path / "z.png"
+    rc = main(["design", "zvdd_thesis", "--json", "--plants", "rigid", "--set", "t_end=12", "--plot", str(png)])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["design"] == "zvdd_thesis" and out["scenario"]["t_end"] == 12.0
+    (run,) = out["runs"]
+    assert run["plant"] == "rigid" and run["basis"] == "thesis" and run["failed"] is False
+    for key in ("transfer_time_s", "residual_swing_deg", "overshoot_m", "peak_accel_ms2", "peak_force_N",
+                "control_effort", "peak_cp_m", "cp_daf", "arrived"):
+        assert key in run["metrics"]
+    assert run["metrics"]["peak_accel_ms2"] == pytest.approx(1.0, abs=1e-9)
+    assert png.stat().st_size > 10_000
+
+
+def test_cli_checks_the_plot_path_before_running(tmp_path, capsys):
+    rc = main(["design", "zvdd_thesis", "--plot", str(tmp_path / "missing" / "z.png")])
+    assert rc == 2
+    assert "--plot" in capsys.readouterr().err
+
+
+def _write(tmp_path, text, name="d.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+GOOD = """
+[design]
+kind = "shaper"
+basis = "tuned"
+[controller]
+method = "frequency"
+f_hz = 0.5
+[drive]
+kind = "acceleration"
+"""
+
+
+@pytest.mark.parametrize("patch,field,words", [
+    (("[controller]", "[controller]\nshapr = 'zv'"), "controller.shapr", "did you mean 'shaper'"),
+    (("[design]", "[design]\nbasiss = 'x'"), "design.basiss", "did you mean 'basis'"),
+    (("[drive]", "[scenario]\ntheta_deg = 1.0\n[drive]"), "scenario.theta_deg", "did you mean 'theta0_deg'"),
+    (("[drive]", "[scenario]\ndt = -0.1\n[drive]"), "scenario.dt", "(0, 0.02]"),
+    (("[drive]", "[scenario]\nmargin = 7.0\n[drive]"), "scenario.margin", "half the top beam"),
+    (("[drive]", "[scenario]\nplants = ['rigid', 'flexibel']\n[drive]"), "scenario.plants", "did you mean 'flexible'"),
+    (("[drive]", "[scenario]\nsample_time = 0.0123\n[drive]"), "scenario.sample_time", "multiple of dt"),
+    (("f_hz = 0.5", "f_hz = 0.5\nreading = 'printed'"), "controller.reading", "method = 'thesis'"),
+    (("f_hz = 0.5", "f_hz = -1.0"), "controller.f_hz", "(0, 100]"),
+    (("kind = \"acceleration\"", "kind = \"force\""), "drive.kind", "'acceleration'"),
+    (("kind = \"shaper\"", "kind = \"shapr\""), "design.kind", "did you mean 'shaper'"),
+    (("[drive]", "[drive]\nf_max = 100.0"), "drive.f_max", "force drive only"),
+])
+def test_bad_design_files_name_the_field(tmp_path, patch, field, words):
+    p = _write(tmp_path, GOOD.replace(*patch, 1))
+    with pytest.raises(GantryError) as ei:
+        dz.load(p)
+    msg = str(ei.value)
+    assert ei.value.field == field, msg
+    assert str(p) in msg and words in msg
+
+
+def test_good_file_loads_and_unknown_design_names_suggest(tmp_path):
+    spec = dz.load(_write(tmp_path, GOOD))
+    assert spec.kind == "shaper" and spec.scenario.distance == 11.0 and spec.drive.a_max == 1.0
+    with pytest.raises(GantryError, match="did you mean 'zvdd_thesis'"):
+        dz.load("zvdd_thesys")
+
+
+def test_every_shipped_design_loads_and_the_benchmark_lists_them():
+    bench = dz.load("benchmark")
+    names = [d.name for d in bench.designs]
+    assert set(names) <= set(dz.shipped_designs())
+    for n in dz.shipped_designs():
+        if n != "benchmark":
+            spec = dz.load(n)
+            assert spec.basis in ("thesis", "tuned")
+            assert n in names
+    assert bench.scenario.values["theta0_deg"] == 5.0 and bench.scenario.target == 11.5
+
+
+def test_every_key_is_documented_with_its_unit_and_range():
+    text = DOCS.read_text()
+    schemas = [dz.DESIGN_KEYS, dz.SCENARIO_KEYS, dz.DRIVE_KEYS, dz.BENCHMARK_KEYS]
+    schemas += [k.keys for k in dz.KINDS.values()]
+    for schema in schemas:
+        for key, spec in schema.items():
+            rows = [ln for ln in text.splitlines() if re.match(rf"\| `{re.escape(key)}` \|", ln)]
+            assert rows, key
+            assert any(spec.range_text() in ln for ln in rows), (key, spec.range_text())
