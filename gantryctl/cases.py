@@ -239,7 +239,7 @@ def frame_damping(model: FEModel, zeta):
 
 def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi0=0.0, delta0="static",
               t_end, dt=0.005, flexibility="full", damping=0.0, coupling="corrected", planar=False,
-              nodes=(), progress=None, compile=True):
+              nodes=(), progress=None, compile=True, frame_start="static"):
     """Simulate a trolley with a swinging payload on the frame (cases I and III).
 
     Parameters
@@ -275,6 +275,9 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
         Progress bar; default on for long runs.
     compile : bool
         Natively compile the crane step (see :mod:`gantryctl.compiled`).
+    frame_start : {"static", "static_vertical", "rest"}
+        Initial frame state: deflected under the swung payload at rest (the thesis'),
+        under the hanging payload only, or undeformed.
 
     Returns
     -------
@@ -337,7 +340,19 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
         sim = CoupledSimulator(fem.Mff, C, fem.Kff, sup, crane, dt, rigid_cable=rigid_cable, planar=planar,
                                trolley=drive.mode, coupling=coupling, output_dofs=fidx, output_names=names,
                                compile=compile)
-        run = sim.run(xc0, t_end, inputs, progress=progress)
+        from .params import FRAME_STARTS
+
+        if frame_start not in FRAME_STARTS:
+            raise GantryError("unknown initial frame state", field="initial.frame", value=frame_start,
+                              expected=", ".join(FRAME_STARTS))
+        q0 = None
+        if frame_start == "rest":
+            q0 = np.zeros(fem.n_free)
+        elif frame_start == "static_vertical":
+            xc_hang = xc0.copy()
+            xc_hang[1:len(c0)] = [0.0] * (len(c0) - 1 - (0 if rigid_cable else 1)) + ([] if rigid_cable else [d0])
+            q0 = sim.static_state(xs, xc_hang, np.array([drive(0.0), 0, 0]))
+        run = sim.run(xc0, t_end, inputs, progress=progress, q0=q0)
         q_st = sim.static_state(xs, xc0, np.array([drive(0.0), 0, 0]))
         info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in fem.free_index(dofs[:3])]
     run.info.update(info)
@@ -412,10 +427,13 @@ def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, 
     names = cm.crane_state_names
     ix = names.index("x_T")
     off = np.flatnonzero((X[ix] < -1e-9 * L) | (X[ix] > L * (1 + 1e-9)))
-    if off.size:
+    trunc = {}
+    if off.size:  # the trolley reached the end of the beam: keep what came before, marked
         k = int(off[0])
-        raise SimulationError(f"the trolley left the top beam at t = {time[k]:.4g} s", field="x_T",
-                              value=float(X[ix, k]), expected=f"0 <= x_T <= {L:g} m")
+        trunc = {"truncated": True, "message": f"the trolley left the top beam at t = {time[k]:.4g} s "
+                                               f"(x_T = {float(X[ix, k]):.4g} m, 0 <= x_T <= {L:g} m)"}
+        nst = k - 1
+        X, time, U = X[:, :k], time[:k], U[:, :k - 1]
     crane_h = np.zeros((nst + 1, 8))
     for i, nm in enumerate(names):
         crane_h[:, CraneRun.CRANE_NAMES.index(nm)] = X[i]
@@ -434,7 +452,7 @@ def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, 
     return CraneRun(time, crane_h, xdd, drv, np.zeros((nst + 1, len(names_out))), names_out,
                     np.zeros((nst + 1, 3)), np.ones(nst + 1, dtype=int),
                     {"coupling": "none (rigid frame)", "dt": dt, "n_steps": nst, "crane_state_names": names,
-                     "trolley": drive.mode})
+                     "trolley": drive.mode, "truncated": bool(trunc), **trunc})
 
 
 # ----------------------------------------------------------------------------------------
@@ -523,13 +541,17 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
         if opt in ct:
             base_crane[opt] = _num(ct, opt, path="scenario.crane", nonneg=True)
     it = sc.get("initial", {})
-    _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0"}, "scenario.initial")
+    _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0", "frame"}, "scenario.initial")
     init = {"theta0_deg": _num(it, "theta0_deg", 0.0, path="scenario.initial"),
             "phi0_deg": _num(it, "phi0_deg", 0.0, path="scenario.initial")}
     x0 = it.get("x0")
     if x0 is not None:
         x0 = _num(it, "x0", path="scenario.initial")
     delta0 = it.get("delta0", "static")
+    if delta0 != "static" and (isinstance(delta0, bool) or not isinstance(delta0, (int, float))):
+        raise GantryError("must be a stretch [m] or \"static\"", field="scenario.initial.delta0", value=delta0,
+                          expected='a number [m] or "static"')
+    frame_start = it.get("frame", "static")
     dr = sc.get("drive", {"kind": "fixed"})
     kind = dr.get("kind", "fixed")
     if case == "I" and kind != "fixed":
@@ -574,7 +596,8 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
                                 **{k: base_crane[k] for k in ("g", "c_theta", "c_phi", "c_delta") if k in base_crane})
             drive = _drive_from(dr, kind, crane, p)
             kw = dict(common, drive=drive, x0=x0, theta0=math.radians(p["theta0_deg"]),
-                      phi0=math.radians(p["phi0_deg"]), delta0=delta0, flexibility=flx, damping=p["damping"])
+                      phi0=math.radians(p["phi0_deg"]), delta0=delta0, flexibility=flx, damping=p["damping"],
+                      frame_start=frame_start)
             label = flx if par is None else (f"{par}={v}" if len(flex_list) == 1 else f"{flx}, {par}={v}")
             specs.append(CraneRunSpec(label, frame, crane, kw))
     return specs

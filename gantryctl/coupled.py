@@ -741,6 +741,11 @@ class CoupledSimulator:
                     st.check(k, rec.crane)
                     if bar is not None:
                         bar.update(st.check_every)
+        except SimulationError as exc:
+            if exc.field != "x_T" or "left the top beam" not in str(exc):
+                raise
+            # the trolley reached the end of the beam: return what was computed, marked
+            return rec.run(time, upto=k, message=str(exc))
         finally:
             if bar is not None:
                 bar.close()
@@ -1112,14 +1117,19 @@ class _CraneRecord:
         if self.E is not None:
             self.E[k] = st.energy()
 
-    def run(self, time):
-        """The :class:`CraneRun` of the recorded histories."""
+    def run(self, time, upto=None, message=None):
+        """The :class:`CraneRun` of the recorded histories (the first ``upto`` levels of a
+        run that stopped early, marked ``info["truncated"]``)."""
         sim = self.sim
-        info = {"coupling": sim.coupling, "dt": sim.dt, "n_steps": self.nst, "n_free": sim.n,
-                "crane_state_names": self.names, "trolley": sim.trolley}
+        n = len(time) if upto is None else int(upto)
+        info = {"coupling": sim.coupling, "dt": sim.dt, "n_steps": n - 1, "n_free": sim.n,
+                "crane_state_names": self.names, "trolley": sim.trolley, "truncated": upto is not None}
+        if message is not None:
+            info["message"] = message
         if self.E is not None:
-            info["energy"] = self.E
-        return CraneRun(time, self.crane, self.xdd, self.drv, self.outs, sim.out_names, self.cf, self.its, info)
+            info["energy"] = self.E[:n]
+        return CraneRun(time[:n], self.crane[:n], self.xdd[:n], self.drv[:n], self.outs[:n], sim.out_names,
+                        self.cf[:n], self.its[:n], info)
 
 
 def _progress(progress, n):

@@ -148,7 +148,9 @@ class SimResult:
         p = Path(path)
         if p.suffix != ".npz":
             raise GantryError("results are saved as .npz", field="path", value=str(path), expected="a .npz file name")
-        np.savez(p, **self.to_arrays())
+        from .result import save_arrays
+
+        save_arrays(p, self.to_arrays())
         return p
 
     @classmethod
@@ -186,7 +188,9 @@ def save_results(path, results):
     arrays = {"labels": np.array(list(results), dtype=str)}
     for lab, res in results.items():
         arrays.update(res.to_arrays(prefix=f"{lab}/"))
-    np.savez(p, **arrays)
+    from .result import save_arrays
+
+    save_arrays(p, arrays)  # atomic: an interrupted write keeps the previous file
     return p
 
 

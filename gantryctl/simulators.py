@@ -1055,7 +1055,12 @@ class FECrane(Simulator):
             v = st.xc[self._ixd]
             u9a, _, ca_ = self._stage_inputs(fn_a, t_g0, tau, v)
             u9b, u1, cb = self._stage_inputs(fn, state.t, k * dt - state.t, v)
-            st.step(k, u9a, u1, split=(tau, u9b))
+            try:
+                st.step(k, u9a, u1, split=(tau, u9b))
+            except SimulationError as exc:
+                if exc.field != "x_T" or "left the top beam" not in str(exc):
+                    raise
+                raise _Truncated([], f"the trolley reached the end of the top beam at t = {k * dt:.6g} s") from None
             rows.append(self._row_of(st, ca_[0]))
             self._check_beam_fe(st, k, rows[:-1])
             state = SimState(k * dt, st.xc.copy(), frame=st, command=float(cb[2]))
@@ -1095,7 +1100,13 @@ class FECrane(Simulator):
         for j in range(n):
             k = k0 + j + 1
             u9, u1, c3 = self._stage_inputs(fn, (k - 1) * dt, dt, st.xc[self._ixd])
-            st.step(k, u9, u1)
+            try:
+                st.step(k, u9, u1)
+            except SimulationError as exc:  # crossed the beam end inside the step
+                if exc.field != "x_T" or "left the top beam" not in str(exc):
+                    raise
+                raise _Truncated(rows, f"the trolley reached the end of the top beam at t = {k * dt:.6g} s "
+                                       f"(x_T = {float(exc.value):.4g} m, 0..{self.length:g} m)") from None
             self._check_beam_fe(st, k, rows)
             rows.append(self._row_of(st, c3[0]))
             if k % st.check_every == 0:

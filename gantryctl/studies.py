@@ -269,6 +269,8 @@ def _execute(job):
         run = run_crane(frame, crane, progress=False, **{**kw, "t_end": t_new})
         note = (f"trolley left the beam at t = {t_exit:.4g} s (x_T = {float(exc.value):.4g} m); "
                 f"run truncated to {t_new:.4g} s")
+    if run.info.get("truncated"):
+        note = f"trolley left the beam ({run.info['message']}); run truncated to {run.time[-1]:.4g} s"
     return run, _time.perf_counter() - t0, note
 
 

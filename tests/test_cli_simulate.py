@@ -73,3 +73,38 @@ def test_msd_scenario_from_the_cli():
     # 20-s window, sub-bin FFT: theta at sqrt(g/l)/2pi; y after the 5 Hz transient at 2x that
     assert r["f_theta_hz"] == pytest.approx(r["pendulum_hz_analytic"], rel=1e-3)
     assert r["f_y_hz"] == pytest.approx(2 * r["pendulum_hz_analytic"], rel=2e-3)
+
+
+def _main(*argv):
+    from gantryctl.cli import main
+
+    return main(list(argv))
+
+
+@pytest.mark.parametrize("path", shipped_models("scenario"), ids=lambda p: p.stem)
+def test_every_shipped_scenario_runs_from_the_cli(path, capsys):
+    """Every shipped scenario exits 0 (a short window: the physics is in the other tests)."""
+    assert _main("simulate", str(path), "--t-end", "0.2", "--no-progress", "--json") == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["runs"] if "runs" in out else out["max_abs_theta_deg"] >= 0
+
+
+def test_case3_bangbang_12m_run_is_truncated_not_lost(capsys):
+    """The 12 m bang-bang run reaches the beam end at ~12.5 s: it is reported truncated, the
+    two finished runs and the truncated one are all kept, exit 0 (it exited 2 before)."""
+    assert _main("simulate", "case3_bangbang", "--no-progress", "--json") == 0
+    runs = {r["label"]: r for r in json.loads(capsys.readouterr().out)["runs"]}
+    assert not runs["distance=3.0"]["truncated"] and runs["distance=3.0"]["t_end_s"] == pytest.approx(40.0)
+    assert runs["distance=12.0"]["truncated"] and 11.0 < runs["distance=12.0"]["t_end_s"] < 14.0
+    # Table 5.3's initial out-of-plane swing now drives the lateral response (Figs. 5.64-5.66)
+    assert runs["distance=6.0"]["max_abs_cp_uz_m"] > 1e-4
+
+
+def test_bad_output_paths_fail_before_the_run(tmp_path, capsys):
+    assert _main("simulate", "case1_flexibility", "--out", str(tmp_path / "missing" / "r.npz")) == 2
+    assert "directory does not exist" in capsys.readouterr().err
+    assert _main("simulate", "case1_flexibility", "--plot", str(tmp_path / "fig.xyz")) == 2
+    assert "--plot" in capsys.readouterr().err
+    assert _main("simulate", "case2_beam", "--plot", str(tmp_path / "fig.png")) == 2
+    assert "case I or III" in capsys.readouterr().err
+    assert _main("simulate", "case1_flexibility", "--dt", "0") == 2

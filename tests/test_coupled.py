@@ -286,11 +286,12 @@ def test_bad_input_is_reported_with_field_and_limit(fem):
         run_crane(fem, THESIS_CRANE, x0=13.0, t_end=1.0)
     with pytest.raises(GantryError, match="flexibility"):
         run_crane(fem, THESIS_CRANE, t_end=1.0, flexibility="soft")
-    # a drive that pushes the trolley past the right end: stopped with the time
-    with pytest.raises(SimulationError, match=r"left the top beam at t = "):
-        run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0)
-    with pytest.raises(SimulationError, match=r"left the top beam at t = "):
-        run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0, flexibility="rigid")
+    # a drive that pushes the trolley past the right end: the run stops there and returns
+    # what it computed, marked truncated with the time (issue 8)
+    for flex in ("full", "rigid"):
+        run = run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0, flexibility=flex)
+        assert run.info["truncated"] and "left the top beam at t = " in run.info["message"]
+        assert run.time[-1] < 8.0 and run["x_T"][-1] <= 12.0 + 1e-9 and run.crane.shape[0] == run.time.size
 
 
 @pytest.mark.parametrize("flexibility", ["rigid", "cable"])

@@ -241,7 +241,8 @@ def test_case3_larger_sections_bring_the_crane_to_the_rigid_model():
 
 
 def test_case3_bangbang_rigid_reference_and_free_trolley_physics():
-    t = study("case3_bangbang", 16.0, keep_runs=True)
+    # from rest (case3_bangbang itself starts with Table 5.3's swing)
+    t = study("case3_bangbang_rest", 16.0, keep_runs=True)
     M, t1 = 1250.0, 6.5
     # a drive force on the free 50-kg trolley meets the coupled swing mode
     # theta'' + omega_c^2 theta = -f_x / (m_T l), omega_c = sqrt(g / l (1 + m_p / m_T))

@@ -12,6 +12,8 @@ import json
 import numpy as np
 
 from ..analysis import summarize
+from ..errors import GantryError
+from ..result import check_writable, save_arrays
 from ..cases import crane_summary
 from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, save_results, scenario_case
 
@@ -61,6 +63,11 @@ def _crane_table(name, summaries):
     return "\n".join(lines)
 
 
+def _truncation_lines(runs):
+    return [f"  {lab}: truncated at t = {r.time[-1]:.4g} s: {r.info['message']}"
+            for lab, r in runs.items() if r.info.get("truncated")]
+
+
 def _run_crane(args):
     scn = load_crane_scenario(args.scenario)
     runs = run_crane_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
@@ -70,7 +77,8 @@ def _run_crane(args):
     for lab, r in runs.items():
         ref = rigid if (rigid is not None and rigid is not r and rigid.time.size == r.time.size) else None
         spec = next(s_ for s_ in scn.specs if s_.label == lab)
-        summaries.append({"label": lab, **crane_summary(r, rigid=ref, frame=spec.frame)})
+        summaries.append({"label": lab, **crane_summary(r, rigid=ref, frame=spec.frame),
+                          "truncated": bool(r.info.get("truncated")), "t_end_s": float(r.time[-1])})
     if args.out:
         arrays = {}
         for i, (lab, r) in enumerate(runs.items()):
@@ -81,7 +89,7 @@ def _run_crane(args):
             arrays[f"run{i}_contact_force"] = r.contact_force
         arrays["crane_names"] = np.array(runs[next(iter(runs))].CRANE_NAMES)
         arrays["frame_names"] = np.array(runs[next(iter(runs))].frame_names)
-        np.savez_compressed(args.out, **arrays)
+        save_arrays(args.out, arrays)
     if args.plot:
         from ..report import save_crane_figure
 
@@ -91,6 +99,8 @@ def _run_crane(args):
                           "frame": scn.frame_model.name, "runs": summaries, "out": args.out}, indent=2))
     else:
         print(_crane_table(scn.name, summaries))
+        for line in _truncation_lines(runs):
+            print(line)
         if args.out:
             print(f"saved {len(runs)} run(s) to {args.out}")
     return 0
@@ -115,7 +125,7 @@ def _run_msd(args):
            "f_y_hz": float(peak_frequency(y, dt, fmax=20.0)),
            "max_abs_theta_deg": float(np.degrees(np.abs(r["theta"]).max())), "max_abs_y_m": float(np.abs(y).max())}
     if args.out:
-        np.savez_compressed(args.out, time=r.time, theta=r["theta"], y=r["y"])
+        save_arrays(args.out, {"time": r.time, "theta": r["theta"], "y": r["y"]})
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -129,6 +139,18 @@ def _run_msd(args):
 def run(args):
     """Run ``gantryctl simulate``."""
     case = scenario_case(args.scenario)
+    # bad output paths fail now, not after the run
+    if args.out:
+        check_writable(args.out, field="--out", suffixes=(".npz",))
+    if args.plot:
+        if case not in ("I", "III"):
+            raise GantryError("--plot draws the case I/III figure; this scenario is case " + str(case),
+                              field="--plot", value=args.plot, expected="a case I or III scenario (or no --plot)")
+        check_writable(args.plot, field="--plot", suffixes=(".png", ".svg", ".pdf"))
+    if args.dt is not None and not args.dt > 0:
+        raise GantryError("must be positive", field="--dt", value=args.dt, expected="> 0 s")
+    if args.t_end is not None and not args.t_end > 0:
+        raise GantryError("must be positive", field="--t-end", value=args.t_end, expected="> 0 s")
     if case in ("I", "III"):
         return _run_crane(args)
     if case == "MSD":

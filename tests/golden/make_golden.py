@@ -168,10 +168,22 @@ def plant_result_signals(plant, res, prefix=""):
 # ----------------------------------------------------------------------------------------
 # 1. shipped scenarios (short windows)
 # ----------------------------------------------------------------------------------------
+#: Scenarios recorded from the payload at rest, whose shipped files now start with the
+#: Table 5.3 swing (issue 8, fidelity fix: the thesis' case III uses it): the golden run keeps
+#: the recorded at-rest start, so the physics of the code stays checked.
+AT_REST = ("case3_bangbang",)
+
+
 def _crane_scenario(scenario, t_end, dt=None):
+    import dataclasses
+
     from gantryctl.simulate import load_crane_scenario, run_crane_scenario
 
-    runs = run_crane_scenario(load_crane_scenario(scenario), t_end=t_end, dt=dt, progress=False)
+    scn = load_crane_scenario(scenario)
+    if scenario in AT_REST:
+        specs = tuple(dataclasses.replace(s_, kwargs={**s_.kwargs, "theta0": 0.0, "phi0": 0.0}) for s_ in scn.specs)
+        scn = dataclasses.replace(scn, specs=specs)
+    runs = run_crane_scenario(scn, t_end=t_end, dt=dt, progress=False)
     out = {}
     for lab, run in runs.items():
         out.update(crane_run_signals(run, prefix=f"{lab}/"))
