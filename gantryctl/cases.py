@@ -29,6 +29,7 @@ import scipy.sparse.linalg as spla
 from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit, stage_inputs
 from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_nonnegative, check_positive
+from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
 from .fe.element import shape_functions
 from .params import Frame
@@ -375,12 +376,11 @@ def _rigid_simulate(cm, x0, Ust, p, dt, chunk=1000):
         pp = ca.SX.sym("p", cm.n_p)
         h = ca.SX.sym("dt")
         ps = np.zeros(cm.n_ps)
-        f = lambda xx, uu: cm.rhs(xx, uu, pp, ps)[0]  # noqa: E731
-        k1 = f(x, u[0:3])
-        k2 = f(x + 0.5 * h * k1, u[3:6])
-        k3 = f(x + 0.5 * h * k2, u[3:6])
-        k4 = f(x + h * k3, u[6:9])
-        return ca.Function("rk4s", [x, u, pp, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        def f(xx, i):
+            j = 3 * RK4_STAGE_SAMPLE[i]
+            return cm.rhs(xx, u[j:j + 3], pp, ps)[0]
+
+        return ca.Function("rk4s", [x, u, pp, h], [rk_step(f, x, h)])
 
     key = (id(cm), chunk)
     if key not in _RIGID_INTEGRATORS:

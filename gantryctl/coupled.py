@@ -42,6 +42,7 @@ import scipy.sparse.linalg as spla
 
 from .eom import CraneParams, build_crane_model, direct_field, element_field
 from .compiled import native_vector
+from .integrate import RK4_STAGE_SAMPLE, rk_step, tableau
 from .errors import GantryError, SimulationError, check_positive
 from .fe.assemble import FEModel, element_rotations, static_solve
 from .fe.element import shape_functions
@@ -565,15 +566,14 @@ class CoupledSimulator:
         s0, sd0, sdd0 = G[0, :].T, G[1, :].T, G[2, :].T
         p0 = ca.vertcat(pc, pf0)
 
-        def f(x, tau, u):
-            tt = t0 + tau
+        c_rk = tableau("rk4")[2]
+
+        def f(x, i):
+            tt = t0 + c_rk[i] * h
+            u = u0[:, RK4_STAGE_SAMPLE[i]]
             return cm.crane_rhs(x, s0 + tt * sd0 + 0.5 * tt**2 * sdd0, sd0 + tt * sdd0, sdd0, u, p0)[0]
 
-        k1 = f(xc, 0, u0[:, 0])
-        k2 = f(xc + 0.5 * h * k1, 0.5 * h, u0[:, 1])
-        k3 = f(xc + 0.5 * h * k2, 0.5 * h, u0[:, 1])
-        k4 = f(xc + h * k3, h, u0[:, 2])
-        xc1 = xc + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xc1 = rk_step(f, xc, h)
         # the force half is built on symbols (Jacobians need them) and then applied to
         # the predicted motion
         xcs = SX.sym("xc1", nxc)

@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import GantryError, check_nonnegative, check_positive
+from .integrate import rk_step, tableau
 from .params import CRANE_PARAM_NAMES, G_STANDARD, CraneParams, static_stretch
 
 __all__ = [
@@ -740,24 +741,19 @@ class CraneModel:
 
         # RK4 of the monolithic model (u held over the step)
         f_mono = ca.Function("f_mono", [x, u, p, ps], [xdot])
-        k1 = f_mono(x, u, p, ps)
-        k2 = f_mono(x + 0.5 * dt * k1, u, p, ps)
-        k3 = f_mono(x + 0.5 * dt * k2, u, p, ps)
-        k4 = f_mono(x + dt * k3, u, p, ps)
-        x_next = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x_next = rk_step(lambda xi, i: f_mono(xi, u, p, ps), x, dt)
         self.rk4_step = F("rk4_step", [x, u, p, ps, dt], [x_next], ["x", "u", "p", "ps", "dt"], ["x_next"], fo)
 
         # RK4 of the crane with the support extrapolated at constant acceleration
         f_cr = ca.Function("f_cr", [xc, s, sd, sdd, u, p], [xc_dot])
 
-        def stage(xs, tau):
+        c_rk = tableau("rk4")[2]
+
+        def stage(xs, i):
+            tau = c_rk[i] * dt
             return f_cr(xs, s + sd * tau + 0.5 * sdd * tau**2, sd + sdd * tau, sdd, u, p)
 
-        k1 = stage(xc, 0)
-        k2 = stage(xc + 0.5 * dt * k1, 0.5 * dt)
-        k3 = stage(xc + 0.5 * dt * k2, 0.5 * dt)
-        k4 = stage(xc + dt * k3, dt)
-        xc_next = xc + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xc_next = rk_step(stage, xc, dt)
         self.crane_step = F("crane_step", [xc, s, sd, sdd, u, p, dt], [xc_next],
                             ["xc", "s", "sd", "sdd", "u", "p", "dt"], ["xc_next"], fo)
 

@@ -34,6 +34,7 @@ from .eom import CRANE_PARAM_NAMES, CraneParams, build_crane_model, element_fiel
 from .errors import GantryError, SimulationError, check_nonnegative, check_positive
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients, static_solve
 from .fe.element import shape_functions
+from .integrate import rk_step, tableau
 from .params import Frame
 
 __all__ = [
@@ -722,17 +723,10 @@ class _Core:
             u = MX.sym("u", 3)
             p = MX.sym("p", self.n_p)
             h = MX.sym("dt")
-            A, b, _ = _tableau(method)
+            _tableau(method)
 
             def rk(x0, hh, f, k1=None):
-                ks = [f(x0) if k1 is None else k1]
-                for i in range(1, len(b)):
-                    xi = x0
-                    for j in range(i):
-                        if A[i][j] != 0.0:
-                            xi = xi + (hh * A[i][j]) * ks[j]
-                    ks.append(f(xi))
-                return x0 + hh * sum(bi * ki for bi, ki in zip(b, ks) if bi != 0.0)
+                return rk_step(lambda xi, i: f(xi), x0, hh, method, k1)
 
             if self.rigid:
                 rhs = self.compiled("rhs", jit)
@@ -871,18 +865,8 @@ def _first_root(a, b, c, thr):
 
 
 def _tableau(method):
-    """Butcher tableau ``(A, b, c)`` of a fixed-step method."""
-    if method == "rk4":
-        A = [[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1.0, 0]]
-        return A, [1 / 6, 1 / 3, 1 / 3, 1 / 6], [0, 0.5, 0.5, 1.0]
-    if method == "dop853":
-        # the 8th-order solution of Dormand-Prince 8(5,3), as used by scipy's DOP853
-        from scipy.integrate._ivp import dop853_coefficients as dc
-
-        s = dc.N_STAGES
-        return dc.A[:s, :s].tolist(), dc.B.tolist(), dc.C[:s].tolist()
-    raise GantryError("unknown integration method", field="method", value=method,
-                      expected=" or ".join(INTEGRATION_METHODS))
+    """Butcher tableau ``(A, b, c)`` of a fixed-step method (see :func:`gantryctl.integrate.tableau`)."""
+    return tableau(method)
 
 
 _CORES = {}

@@ -36,6 +36,7 @@ from . import __version__
 from .drives import drive_law, plant_mode
 from .eom import CraneParams, build_crane_model, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_positive
+from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .params import Drive, Initial
 from .result import SimulationResult
 
@@ -599,12 +600,8 @@ class RigidCrane(Simulator):
             p, ps = ca.DM(self.p), ca.DM(self.ps)
             v = x[self._ixd]
             u = [ca.vertcat(drive_law(self.drive, c[i], v, h, fmin=ca.fmin, fmax=ca.fmax), 0, 0) for i in range(3)]
-            f = lambda xx, uu: cm.rhs(xx, uu, p, ps)[0]  # noqa: E731
-            k1 = f(x, u[0])
-            k2 = f(x + 0.5 * h * k1, u[1])
-            k3 = f(x + 0.5 * h * k2, u[1])
-            k4 = f(x + h * k3, u[2])
-            self._step1 = ca.Function("rigid_step", [x, c, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+            x_next = rk_step(lambda xx, i: cm.rhs(xx, u[RK4_STAGE_SAMPLE[i]], p, ps)[0], x, h)
+            self._step1 = ca.Function("rigid_step", [x, c, h], [x_next])
         return self._step1
 
     def _roll(self, n):

@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parent.parent / "gantryctl"
 #: Layer of every module (lower layers never import higher ones). Mirrors docs/architecture.md.
 LAYERS = {
     0: ["gantryctl", "errors", "compiled"],
-    1: ["params", "result", "fe", "fe.element"],
+    1: ["params", "result", "fe", "fe.element", "integrate"],
     2: ["fe.assemble", "fe.builders", "io", "drives", "analysis"],
     3: ["loads", "eom", "newmark", "opensees"],
     4: ["coupled", "reduce"],
