@@ -1,21 +1,177 @@
-"""Figures are drawn from results: panels, data and files."""
+"""Figures are drawn from results: the drawn data is the result's data, styles follow the rules.
 
+Synthetic results (known sines, a two-state family) keep these fast; the demo test covers
+the figures on real runs.
+"""
+
+import base64
 import math
 
+import control
 import numpy as np
 import pytest
 
+from gantryctl import __version__
+from gantryctl.analysis import dominant_frequencies, transfer_metrics
 from gantryctl.cases import run_crane
-from gantryctl.eom import CraneParams
 from gantryctl.errors import GantryError
-from gantryctl.io import load_model
-from gantryctl.report import crane_figure, phase_portrait, save_crane_figure
+from gantryctl.fe.assemble import assemble, modal_analysis
+from gantryctl.io import load_crane_params, load_model
+from gantryctl.linearize import PoleMigration
+from gantryctl.report import (HTMLReport, bode_family_figure, check_output_dir, closed_loop_figure, crane_figure,
+                              format_number, load_results, metrics_table_rows, mode_shapes_figure, model_colors,
+                              phase_portrait, pole_migration_figure, results_report, save_crane_figure,
+                              spectra_figure, step_family_figure, time_histories_figure)
+from gantryctl.result import SimulationResult
+
+
+def _result(f_theta, *, rigid=False, t_end=20.0, dt=0.01, cp=1e-3, info=None):
+    t = np.arange(int(round(t_end / dt)) + 1) * dt
+    th = math.radians(5.0) * np.cos(2 * np.pi * f_theta * t)
+    x = 2.0 + 0.1 * t
+    out = np.vstack([x, th, -2 * np.pi * f_theta * math.radians(5.0) * np.sin(2 * np.pi * f_theta * t),
+                     np.full_like(t, 0.1), np.zeros_like(t), (0.0 if rigid else -cp) * (1 + 0.1 * np.sin(40 * t))])
+    names = ("x_T", "theta", "theta_dot", "x_T_dot", "f_drive", "cp_y")
+    inf = {"simulator": "rigid", "rigid_cable": True} if rigid else {"simulator": "full-fe", "flexibility": "full"}
+    inf.update({"gantryctl": __version__, "dt": dt, **(info or {})})
+    return SimulationResult(t, out[:2], out, np.zeros((1, t.size)), names[:2], names, ("f_x",), inf)
 
 
 @pytest.fixture(scope="module")
+def results():
+    return {"rigid": _result(0.4985, rigid=True), "full": _result(0.4861)}
+
+
+def test_colours_one_per_model_and_stable_across_figures():
+    a = model_colors(["rigid", "full", "PD", "ZVDD"])
+    b = model_colors(["full", "ZVDD"])
+    assert a["full"] == b["full"] == "tab:blue" and a["rigid"] == "#222222"
+    assert len(set(a.values())) == 4
+
+
+def test_time_histories_draw_the_result_data_rigid_dashed(results):
+    fig = time_histories_figure(results, ("theta", "cp_y"))
+    ax_th, ax_cp = fig.axes[:2]
+    lines = {ln.get_label(): ln for ln in ax_th.lines}
+    assert np.allclose(lines["full"].get_ydata(), np.degrees(results["full"]["theta"]))
+    assert lines["rigid"].get_linestyle() == "--" and lines["full"].get_linestyle() == "-"
+    # the same colour for a model in every panel
+    assert lines["full"].get_color() == ax_cp.lines[0].get_color()
+    # the rigid frame's cp_y is identically zero: not drawn
+    assert [ln.get_label() for ln in ax_cp.lines] == ["full"]
+    assert np.allclose(ax_cp.lines[0].get_ydata(), 1e3 * results["full"]["cp_y"])
+    assert ax_th.get_ylabel() == "theta [deg]" and ax_cp.get_ylabel() == "cp_y [mm]"
+    with pytest.raises(GantryError, match="nothing to plot"):
+        time_histories_figure({}, ("theta",))
+
+
+def test_spectra_peaks_are_labelled_with_the_refined_frequencies(results):
+    fig = spectra_figure(results, "theta", fmax=1.5)
+    ax = fig.axes[0]
+    texts = sorted(t.get_text() for t in ax.texts)
+    want = sorted(f"{lab}: {dominant_frequencies(np.degrees(r['theta']), r.dt(), n=1, fmax=1.5)[0].frequency:.4f} Hz"
+                  for lab, r in results.items())
+    assert texts == want
+    assert abs(float(want[0].split()[1]) - 0.4861) < 1e-3 and abs(float(want[1].split()[1]) - 0.4985) < 1e-3
+    # labels stacked: no two at the same height
+    ys = [t.get_position()[1] for t in ax.texts]
+    assert len(set(ys)) == len(ys)
+
+
+def test_bode_and_step_family_use_python_control_and_a_colour_scale():
+    s = np.array([1.0, 2.0, 3.0])
+    systems = [control.ss([[0, 1], [-(2 * np.pi * k) ** 2, -0.2]], [[0], [1]], [[1, 0]], 0,
+                          inputs=["f_x"], outputs=["theta"]) for k in s]
+    f = np.logspace(-1, 1, 50)
+    fig = bode_family_figure((s, systems), outputs=("theta",), f_hz=f)
+    mag_ax = fig.axes[0]
+    ref = np.abs(control.frequency_response(systems[1], 2 * np.pi * f).complex).ravel() * 180 / np.pi
+    assert np.allclose(mag_ax.lines[1].get_ydata(), ref, rtol=1e-12)
+    assert mag_ax.lines[0].get_color() != mag_ax.lines[2].get_color()
+    assert any(a.get_ylabel() == "trolley position s [m]" for a in fig.axes)  # the colour bar
+    fig2 = step_family_figure((s, systems), outputs=("theta",), t_end=2.0, amplitude=10.0, n=201)
+    r = control.step_response(systems[2], T=np.linspace(0, 2.0, 201))
+    assert np.allclose(fig2.axes[0].lines[2].get_ydata(), 10.0 * np.degrees(r.outputs.ravel()))
+
+
+def test_pole_migration_draws_the_tracked_frequencies():
+    v = np.linspace(50.0, 500.0, 5)
+    w = 2 * np.pi * np.sqrt(9.81 * (1 + v / 50.0)) / (2 * np.pi)
+    P = np.column_stack([1j * w, -1j * w, 1j * np.full(5, 2 * np.pi * 6.5), -1j * np.full(5, 2 * np.pi * 6.5)])
+    fig = pole_migration_figure([PoleMigration("m_p", v, P, 6.0)], swing_hz=w[0] / (2 * np.pi))
+    ax = fig.axes[0]
+    red = [ln for ln in ax.lines if ln.get_color() == "tab:red"]
+    assert len(red) == 1 and np.allclose(red[0].get_ydata(), w / (2 * np.pi))
+    assert ax.get_xlabel() == "payload mass m_p [kg]" and "s = 6 m" in ax.get_title()
+
+
+def test_mode_shapes_on_the_frame(fe):
+    modes = modal_analysis(fe, 4)
+    fig = mode_shapes_figure(fe, modes, n=4, ncols=2)
+    assert len(fig.axes) == 4
+    assert fig.axes[0].get_title().startswith(f"mode 1: {modes.frequencies_hz[0]:.3f} Hz, axial")
+    with pytest.raises(GantryError, match="modes to draw"):
+        mode_shapes_figure(fe, modes, n=5)
+
+
+def test_closed_loop_and_metrics_table(results):
+    m = {lab: transfer_metrics(r.time, r["x_T"], r["theta"], target=4.0, theta_dot=r["theta_dot"])
+         for lab, r in results.items()}
+    header, body = metrics_table_rows(m)
+    assert header == ["metric", "rigid", "full"]
+    row = next(b for b in body if b[0].startswith("peak swing"))
+    assert row[1:] == [f"{m['rigid'].peak_swing_deg:.4g}", f"{m['full'].peak_swing_deg:.4g}"]
+    fig = closed_loop_figure(results, target=4.0, styles={"rigid": ("k", ":")})
+    assert fig.axes[0].lines[0].get_linestyle() == ":"
+    assert fig.legends  # one legend below the panels
+
+
+def test_html_report_embeds_png_and_writes_svg(tmp_path, results):
+    rep = HTMLReport("t", subtitle="s")
+    rep.section("one", "text & <escaped>")
+    rep.table(["a", "b [m]"], [["x", 1.23456789], ["y", float("nan")]], table_id="tab")
+    rep.figure(time_histories_figure(results, ("theta",)), "Fig One")
+    rep.data({"a": 1.5})
+    page = rep.write(tmp_path / "out")
+    text = page.read_text()
+    assert "text &amp; &lt;escaped&gt;" in text and "<td>1.23457</td>" in text and "<td>-</td>" in text
+    b64 = text.split('src="data:image/png;base64,')[1].split('"')[0]
+    assert base64.b64decode(b64)[:4] == b"\x89PNG"
+    assert (tmp_path / "out" / "figures" / "fig_one.svg").stat().st_size > 5_000
+    assert (tmp_path / "out" / "figures" / "fig_one.png").read_bytes() == base64.b64decode(b64)
+    assert format_number(3) == "3" and format_number(None) == "-" and format_number(True) == "yes"
+
+
+def test_output_dir_checked(tmp_path):
+    f = tmp_path / "f"
+    f.write_text("")
+    with pytest.raises(GantryError, match="not a directory"):
+        check_output_dir(f)
+    assert check_output_dir(tmp_path / "a" / "b").is_dir()
+
+
+def test_results_report_names_foreign_files(tmp_path, results):
+    p1 = results["full"].save(tmp_path / "ok.npz")
+    other = _result(0.5, info={"gantryctl": "9.9.9", "model_hash": "ab" * 32})
+    first = _result(0.5, info={"model_hash": "cd" * 32})
+    p2, p3 = first.save(tmp_path / "first.npz"), other.save(tmp_path / "other.npz")
+    files = load_results([p1, p2, p3])
+    assert files[0].notes == []
+    assert files[2].notes == ["other.npz: written by gantryctl 9.9.9, this is " + __version__,
+                              "other.npz: model hash abababababab differs from first.npz's cdcdcdcdcdcd"]
+    page, notes = results_report([p1, p3], tmp_path / "rep", target=4.0)
+    assert notes == ["other.npz: written by gantryctl 9.9.9, this is " + __version__]
+    html = page.read_text()
+    assert html.count("data:image/png;base64,") == 3 and 'id="metrics"' in html
+    with pytest.raises(GantryError, match="not found"):
+        load_results([tmp_path / "missing.npz"])
+
+
+# -- the case I/III figure of ``gantryctl simulate --plot`` ---------------------------------
+@pytest.fixture(scope="module")
 def runs():
     fr = load_model("thesis_frame").frame
-    p = CraneParams(50.0, 1200.0, 1.0, 2.5e5)
+    p = load_crane_params()
     return {f: run_crane(fr, p, theta0=math.radians(3), phi0=math.radians(1), t_end=4.0, flexibility=f)
             for f in ("rigid", "full")}
 
@@ -34,6 +190,7 @@ def test_crane_figure_panels_and_file(runs, tmp_path):
     # the deviation panel shows flexible minus rigid, the data we computed
     line = axes[2].lines[0]
     assert np.allclose(line.get_ydata(), np.degrees(runs["full"]["theta"] - runs["rigid"]["theta"]))
+    assert axes[0].lines[0].get_linestyle() == "--"  # rigid dashed
     out = save_crane_figure(runs, tmp_path / "f.png")
     assert out.stat().st_size > 20_000
     with pytest.raises(GantryError, match="nothing to plot"):
