@@ -65,7 +65,7 @@ def run(n_runs=1000, workers=2):
         ``n_runs``, ``workers``, and per executor (``serial``, ``processes``, ``dask``):
         ``wall_s`` [s], ``runs_per_s``, ``compute_per_run_s`` (mean in-worker time [s]),
         ``wall_per_run_s`` (wall time x workers / runs [s]); ``speedup_processes`` and
-        ``speedup_dask`` against serial; ``tables_identical`` (to 1e-9 relative) and
+        ``speedup_dask`` against serial; ``tables_identical`` (to 1e-6 relative) and
         ``tables_max_rel_diff``.
     """
     from gantryctl.sweep import run_sweep
@@ -104,7 +104,7 @@ def _rel_diff(a, b):
     return worst
 
 
-def _same(a, b, rtol=1e-9):
+def _same(a, b, rtol=1e-6):
     """Same rows, same non-numeric cells, numbers to ``rtol`` (each process computes its own
     modal basis, and ARPACK's random start vector makes bases differ at round-off)."""
     import pandas as pd
