@@ -294,7 +294,10 @@ def _eig(Kff, Mff, n):
         V = V[:, ::-1]
         V = V / np.sqrt(np.einsum("ij,ij->j", V, Md @ V))
         return w, V
-    w, V = spla.eigsh(Kff, k=n, M=Mff, sigma=-1.0, which="LM")
+    # a fixed start vector: ARPACK's default is random, so mode shapes (their signs, and
+    # the last digits of everything built on them) would differ from process to process
+    v0 = np.random.default_rng(0).standard_normal(nf)
+    w, V = spla.eigsh(Kff, k=n, M=Mff, sigma=-1.0, which="LM", v0=v0)
     order = np.argsort(w)
     return w[order], V[:, order]
 
