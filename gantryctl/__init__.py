@@ -10,7 +10,7 @@ The public API (imported on first use, so ``import gantryctl`` stays cheap):
 models and parameters     :func:`load_model`, :func:`load_crane_params`, :class:`CraneParams`,
                           :class:`Drive`, :class:`Initial`, :class:`Frame`
 frame analysis            :func:`assemble`, :func:`modal_analysis`, :func:`static_solve`
-linear plants             :func:`linear_plant`, :func:`linearize`, :func:`static_equilibrium`
+linear plants             :func:`linear_plant`, :func:`linearize_at`, :func:`static_equilibrium`
                           (the operating point, with the trim force), :func:`plant_family`,
                           :class:`PlantFamily`
 reduced plant             :func:`modal_basis`, :class:`ReducedPlant`
@@ -30,7 +30,7 @@ __version__ = "0.2.0"
 _API = {
     "load_model": "io", "load_crane_params": "io", "CraneParams": "params", "Drive": "params",
     "Initial": "params", "Frame": "params", "assemble": "fe.assemble", "modal_analysis": "fe.assemble",
-    "static_solve": "fe.assemble", "linear_plant": "linearize", "linearize": "linearize",
+    "static_solve": "fe.assemble", "linear_plant": "linearize", "linearize_at": "linearize",
     "static_equilibrium": "linearize", "plant_family": "linearize", "PlantFamily": "linearize",
     "modal_basis": "reduce", "ReducedPlant": "reduce", "RigidCrane": "simulators", "ReducedCrane": "simulators",
     "FECrane": "simulators", "SimulationResult": "result", "transfer_metrics": "analysis",
@@ -38,6 +38,9 @@ _API = {
 }
 
 __all__ = ["GantryError", "__version__", *_API]
+
+# no public name may equal a submodule's: importing the submodule would rebind it
+# (gantryctl.linearize is the module; the function at s is linearize.linearize)
 
 
 def __getattr__(name):

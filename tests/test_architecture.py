@@ -97,3 +97,21 @@ if __name__ == "__main__":  # pragma: no cover
                 print(f'  "{mod}" -> "{d}";')
     print("}")
     sys.exit(0)
+
+
+def test_public_api_names_are_not_shadowed_by_submodules():
+    """Every name in gantryctl.__all__ resolves to its object even after every submodule is
+    imported (a submodule import rebinds a package attribute of the same name)."""
+    import importlib
+    import pkgutil
+
+    import gantryctl
+
+    for info in pkgutil.walk_packages(gantryctl.__path__, "gantryctl."):
+        if "opensees" not in info.name:
+            importlib.import_module(info.name)
+    import types
+
+    for name in gantryctl.__all__:
+        obj = getattr(gantryctl, name)
+        assert not isinstance(obj, types.ModuleType), name

@@ -108,7 +108,7 @@ def test_rigid_bang_bang_off_grid_stops_centre_of_mass(crane):
     x_p = res["x_T"] + crane.l_p * np.sin(res["theta"])
     x_cm = (crane.m_T * res["x_T"] + crane.m_p * x_p) / M
     after = res.time >= T
-    assert np.max(np.abs(x_cm[after] - D)) < 1e-6
+    assert np.max(np.abs(x_cm[after] - D)) < 1e-6  # observed 9.5e-11 m
     assert res.info["switch_times"] == pytest.approx([T / 2, T])
 
 
@@ -137,11 +137,13 @@ class PD:
         return self.Kp * (self.x0 + self.r - y[0]) - self.Kd * y[1]
 
 
-@pytest.mark.parametrize("kind,tol", [("rigid", 2e-3), ("reduced", 2e-3), ("full-fe", 2e-2)])
+@pytest.mark.parametrize("kind,tol", [("rigid", 1e-4), ("reduced", 1e-4), ("full-fe", 1e-3)])
 def test_pd_loop_matches_python_control_feedback(sims, frame, crane, kind, tol):
     """A 2 cm PD move at s = 6 m: x_T within ``tol`` and theta within 5 ``tol`` of their
     peaks of python-control's discrete closed loop of the linear plant (rigid: the rigid
-    linear plant; reduced and full FE: the 20-mode linear plant)."""
+    linear plant; reduced and full FE: the 20-mode linear plant). Observed: rigid 1.5e-6 /
+    1.3e-5, reduced 1.6e-6 / 1.2e-5 (RK4 and the 2 cm nonlinearity), full FE 1.2e-4 /
+    3.1e-4 (the frame modes the 20-mode plant leaves out)."""
     s, r, Ts, t_end = 6.0, 0.02, 0.02, 4.0
     Kp, Kd = 2000.0, 1500.0
     sim = sims[kind]
