@@ -29,6 +29,7 @@ import scipy.sparse.linalg as spla
 from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit, stage_inputs
 from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_nonnegative, check_positive
+from .guards import check_run_size, check_static_sag
 from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
 from .fe.element import shape_functions
@@ -49,6 +50,12 @@ __all__ = [
 ]
 
 FLEXIBILITIES = ("rigid", "cable", "frame", "full")
+
+#: Float64 values recorded or held per time step by a crane run (histories, stage inputs).
+_CRANE_SIGNALS = 40
+
+#: Fewest time steps per period of the frame's first mode [-] (see gantryctl.simulate).
+MIN_STEPS_PER_PERIOD = 4
 
 
 # ----------------------------------------------------------------------------------------
@@ -291,10 +298,28 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
                           expected=", ".join(FLEXIBILITIES))
     if not isinstance(crane, CraneParams):
         raise GantryError("crane parameters must be CraneParams", field="crane", value=type(crane).__name__)
+    t_end = check_positive("t_end", t_end, unit="s")
+    dt = check_positive("dt", dt, unit="s")
+    if dt > t_end:
+        raise GantryError("time step longer than the run", field="dt", value=dt, expected=f"dt <= t_end = {t_end:g} s")
+    check_run_size(t_end, dt, _CRANE_SIGNALS + 3 * len(tuple(nodes)))
     fem = frame if isinstance(frame, FEModel) else assemble(frame)
     fr = fem.frame
     drive = FixedTrolley() if drive is None else drive
     rigid_cable = flexibility in ("rigid", "frame")
+    if flexibility in ("frame", "full"):
+        f1 = float(modal_analysis(fem, 1, check=False).frequencies_hz[0])
+        if f1 > 0 and dt > 1.0 / (MIN_STEPS_PER_PERIOD * f1):
+            raise GantryError(f"time step too coarse for the frame's first mode ({f1:.4g} Hz, period {1 / f1:.4g} s)",
+                              field="dt", value=dt, expected=f"dt <= {1 / (MIN_STEPS_PER_PERIOD * f1):.4g} s "
+                                                              f"(>= {MIN_STEPS_PER_PERIOD} steps per period)")
+    if delta0 != "static" and not rigid_cable:
+        if isinstance(delta0, bool) or not isinstance(delta0, (int, float)) or not math.isfinite(delta0):
+            raise GantryError("must be a stretch [m] or \"static\"", field="delta0", value=delta0,
+                              expected='a finite number [m] or "static"')
+        if delta0 < 0:
+            raise GantryError("a compressed cable: the elastic cable cannot push", field="delta0", value=delta0,
+                              expected=f'delta0 >= 0 m (static: {static_stretch(crane):.4g} m, or "static")')
     if rigid_cable:
         crane = CraneParams(crane.m_T, crane.m_p, crane.l_p, math.inf, crane.g, crane.c_theta, crane.c_phi,
                             crane.c_delta)
@@ -501,6 +526,11 @@ def _num(t, key, default=None, *, path, positive=False, nonneg=False):
     return float(v)
 
 
+def _check_table(t, path):
+    if not isinstance(t, dict):
+        raise GantryError("must be a table", field=path, value=t, expected=f"a [{path}] table")
+
+
 def _check_keys(t, allowed, path):
     bad = sorted(set(t) - set(allowed))
     if bad:
@@ -541,6 +571,7 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
         if opt in ct:
             base_crane[opt] = _num(ct, opt, path="scenario.crane", nonneg=True)
     it = sc.get("initial", {})
+    _check_table(it, "scenario.initial")
     _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0", "frame"}, "scenario.initial")
     init = {"theta0_deg": _num(it, "theta0_deg", 0.0, path="scenario.initial"),
             "phi0_deg": _num(it, "phi0_deg", 0.0, path="scenario.initial")}
@@ -553,6 +584,7 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
                           expected='a number [m] or "static"')
     frame_start = it.get("frame", "static")
     dr = sc.get("drive", {"kind": "fixed"})
+    _check_table(dr, "scenario.drive")
     kind = dr.get("kind", "fixed")
     if case == "I" and kind != "fixed":
         raise GantryError("case I holds the trolley still", field="scenario.drive.kind", value=kind, expected="fixed")
@@ -563,9 +595,29 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
     base = {"damping": _num(sc, "damping", 0.0, path="scenario", nonneg=True), **init, **base_crane,
             "section_scale": 1.0, "distance": dr.get("distance"), "omega_factor": dr.get("omega_factor")}
     flex = sc.get("flexibility", "full")
-    flex_list = [flex] if isinstance(flex, str) else list(flex)
+    flex_list = [flex] if isinstance(flex, str) else flex
+    if not isinstance(flex_list, list) or not flex_list:
+        raise GantryError("must name at least one flexibility", field="scenario.flexibility", value=flex,
+                          expected=", ".join(FLEXIBILITIES) + " or a non-empty list of them")
+    for fl in flex_list:
+        if not isinstance(fl, str) or fl not in FLEXIBILITIES:
+            raise GantryError("unknown flexibility", field="scenario.flexibility", value=fl,
+                              expected=", ".join(FLEXIBILITIES))
+    nodes = sc.get("nodes", [])
+    if not isinstance(nodes, list) or not all(isinstance(n, str) for n in nodes):
+        raise GantryError("must be a list of node labels", field="scenario.nodes", value=nodes,
+                          expected='["label", ...]')
+    for n in nodes:
+        frame_model.frame.node_index(n)
+    for key in ("coupling",):
+        if key in sc and not isinstance(sc[key], str):
+            raise GantryError("must be a string", field=f"scenario.{key}", value=sc[key],
+                              expected="corrected, thesis or iterated")
+    if "planar" in sc and not isinstance(sc["planar"], bool):
+        raise GantryError("must be true or false", field="scenario.planar", value=sc["planar"], expected="a boolean")
     sweep = sc.get("sweep")
     if sweep is not None:
+        _check_table(sweep, "scenario.sweep")
         _check_keys(sweep, {"parameter", "values"}, "scenario.sweep")
         par = sweep.get("parameter")
         if par not in SWEEPABLE:
@@ -574,6 +626,14 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
         vals = sweep.get("values")
         if not isinstance(vals, list) or not vals:
             raise GantryError("sweep values must be a non-empty list", field="scenario.sweep.values", value=vals)
+        for v in vals:
+            if par == "flexibility":
+                if not isinstance(v, str) or v not in FLEXIBILITIES:
+                    raise GantryError("unknown flexibility", field="scenario.sweep.values", value=v,
+                                      expected=", ".join(FLEXIBILITIES))
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise GantryError("sweep values must be finite numbers", field="scenario.sweep.values", value=v,
+                                  expected=f"numbers for {par}")
     else:
         par, vals = None, [None]
     specs = []
@@ -600,6 +660,15 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
                       frame_start=frame_start)
             label = flx if par is None else (f"{par}={v}" if len(flex_list) == 1 else f"{flx}, {par}={v}")
             specs.append(CraneRunSpec(label, frame, crane, kw))
+    # a crane far too heavy for its frame: the small-displacement frame model does not hold
+    checked = {}
+    for sp_ in specs:
+        if sp_.kwargs["flexibility"] in ("frame", "full"):
+            key = (id(sp_.frame), sp_.crane.m_T + sp_.crane.m_p, sp_.crane.g)
+            if key not in checked:
+                checked[key] = check_static_sag(sp_.frame, (sp_.crane.m_T + sp_.crane.m_p) * sp_.crane.g,
+                                                field="scenario.crane" if par not in ("m_p", "m_T", "section_scale")
+                                                else f"scenario.sweep ({sp_.label})")
     return specs
 
 
@@ -610,15 +679,25 @@ def _drive_from(dr, kind, crane, p):
         return FixedTrolley()
     if kind == "bangbang":
         _check_keys(dr, {"kind", "force", "t1", "distance", "duration"}, path)
+        by_distance = p.get("distance") is not None or "duration" in dr
+        by_force = "force" in dr or "t1" in dr
+        if by_distance and by_force:
+            given = [k for k in ("distance", "duration", "force", "t1") if k in dr or (k == "distance" and
+                                                                                     p.get(k) is not None)]
+            raise GantryError("give distance and duration, or force and t1, not both", field=f"{path}.force",
+                              value=", ".join(given), expected="distance [m] + duration [s], or force [N] + t1 [s]")
+        if by_distance and p.get("distance") is None:
+            raise GantryError("missing required key", field=f"{path}.distance",
+                              expected="the travel [m] (with duration), or a sweep over distance")
         if p.get("distance") is not None:
-            return BangBang.for_distance(float(p["distance"]), crane.m_T + crane.m_p,
+            return BangBang.for_distance(_num(p, "distance", path=path, positive=True), crane.m_T + crane.m_p,
                                          _num(dr, "duration", path=path, positive=True))
         return BangBang(_num(dr, "force", path=path, positive=True), _num(dr, "t1", path=path, positive=True))
     if kind == "harmonic":
         _check_keys(dr, {"kind", "force", "omega", "omega_factor", "t_off"}, path)
         if p.get("omega_factor") is not None:
             # relative to the payload's natural frequency sqrt(g / l_p) (thesis Sec. 5.6.1.2)
-            omega = float(p["omega_factor"]) * math.sqrt(crane.g / crane.l_p)
+            omega = _num(p, "omega_factor", path=path, positive=True) * math.sqrt(crane.g / crane.l_p)
         else:
             omega = _num(dr, "omega", path=path, positive=True)
         return Harmonic(_num(dr, "force", path=path, positive=True), omega,
@@ -823,6 +902,12 @@ class MSDPendulum:
 
         from .coupled import DirectSupport
 
+        t_end = check_positive("t_end", t_end, unit="s")
+        dt = check_positive("dt", dt, unit="s")
+        if dt > t_end:
+            raise GantryError("time step longer than the run", field="dt", value=dt,
+                              expected=f"dt <= t_end = {t_end:g} s")
+        check_run_size(t_end, dt, _CRANE_SIGNALS)
         crane = CraneParams(m_T=1e-9, m_p=self.m, l_p=self.l, k=math.inf, g=self.g)  # massless pivot
         F_ext = np.array([-self.M * self.g])
         sim = CoupledSimulator(sp_.csr_matrix([[self.M]]), sp_.csr_matrix([[self.C]]), sp_.csr_matrix([[self.K]]),

@@ -50,18 +50,27 @@ def build_parser():
 
 
 def main(argv=None):
-    """Entry point of the ``gantryctl`` console script."""
+    """Entry point of the ``gantryctl`` console script.
+
+    Exit codes (:func:`gantryctl.errors.guarded_main`): 0 success, 2 a
+    :class:`~gantryctl.errors.GantryError` (one line on stderr; ``--debug`` anywhere on
+    the command line adds the traceback), 1 an internal error, 130 Ctrl-C, 141 a closed
+    output pipe, 143 SIGTERM.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+    """
+    from .errors import guarded_main
+
     # small dense factorizations are far slower with several BLAS threads on 2 cores
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args._run(args) or 0)
-    except GantryError as exc:
-        print(f"gantryctl {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:  # pragma: no cover
-        print("interrupted", file=sys.stderr)
-        return 130
+    return guarded_main(lambda a: build_parser().parse_args(a), lambda args: args._run(args), argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

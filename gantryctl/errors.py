@@ -25,6 +25,7 @@ class GantryError(ValueError):
     """
 
     def __init__(self, message, *, field=None, value=None, expected=None, source=None):
+        self.message = message
         self.field = field
         self.value = value
         self.expected = expected
@@ -49,6 +50,7 @@ class GantryError(ValueError):
         new = type(self).__new__(type(self))
         ValueError.__init__(new, f"{source}: {self}")
         new.field, new.value, new.expected, new.source = self.field, self.value, self.expected, source
+        new.message = getattr(self, "message", str(self))
         return new
 
 
@@ -121,3 +123,134 @@ def check_finite(name, value):
         raise GantryError("contains non-finite values", field=name, value=arr.ravel()[~np.isfinite(arr.ravel())][:3].tolist(),
                           expected=f"finite numbers (first bad index {bad[0].tolist()})")
     return arr
+
+
+# ----------------------------------------------------------------------------------------
+# the command line's handling of errors and signals
+# ----------------------------------------------------------------------------------------
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: raised by the handler :func:`guarded_main` installs, so a run ends
+    the way Ctrl-C ends it (atomic writes remove their temporary files, ``finally`` blocks
+    close progress bars) and the command exits with 143."""
+
+
+#: Exit codes of the ``gantryctl`` command.
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_SIGINT, EXIT_PIPE, EXIT_SIGTERM = 0, 1, 2, 130, 141, 143
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _quiet_stdout():
+    """Point stdout at /dev/null after a closed pipe, so the interpreter's final flush is silent."""
+    import os
+    import sys
+
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):  # not a real file (captured output): nothing to silence
+        pass
+    except Exception:  # io.UnsupportedOperation from a replaced stream
+        pass
+
+
+def guarded_main(parse, run, argv=None):
+    """Parse and run one command, mapping every outcome to an exit code and one line on stderr.
+
+    ``--debug`` anywhere on the command line is removed before parsing and makes the
+    error paths print the traceback too. SIGTERM is turned into :class:`Terminated`
+    while the command runs (the previous handler is restored after it).
+
+    ============  =============================================================
+    exit code     meaning
+    ============  =============================================================
+    0             success (or what the command returned)
+    1             internal error (a bug: rerun with ``--debug`` and report it)
+    2             bad input, an output that cannot be written, a numerical problem
+                  gantryctl detected (:class:`GantryError`), an OS error
+    130           interrupted by Ctrl-C (SIGINT)
+    141           the reader of stdout went away (a closed pipe: ``| head``)
+    143           terminated by SIGTERM
+    ============  =============================================================
+
+    Parameters
+    ----------
+    parse : callable
+        ``parse(argv) -> args`` (argparse ``parse_args``; ``args.command`` names the
+        subcommand in messages).
+    run : callable
+        ``run(args) -> int or None``.
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
+    import signal
+    import sys
+    import threading
+    import traceback
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    prog = "gantryctl"
+    installed, old = False, None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
+        installed = True
+
+    def say(text):
+        try:
+            print(f"{prog}: {text}", file=sys.stderr)
+        except (OSError, ValueError):  # stderr closed too: nothing more to say
+            pass
+
+    try:
+        args = parse(argv)
+        prog = f"gantryctl {getattr(args, 'command', '') or ''}".strip()
+        return int(run(args) or 0)
+    except GantryError as exc:
+        if debug:
+            traceback.print_exc()
+        say(f"error: {exc}")
+        return EXIT_USAGE
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_PIPE
+    except Terminated:
+        if debug:
+            traceback.print_exc()
+        say("terminated (SIGTERM); results not yet written were discarded, earlier files are intact")
+        return EXIT_SIGTERM
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        say("interrupted (Ctrl-C); results not yet written were discarded, earlier files are intact")
+        return EXIT_SIGINT
+    except MemoryError as exc:
+        if debug:
+            traceback.print_exc()
+        say(f"error: out of memory ({exc or 'MemoryError'}): a shorter run, a larger time step or fewer "
+            "elements")
+        return EXIT_USAGE
+    except OSError as exc:
+        if debug:
+            traceback.print_exc()
+        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        say(f"error: cannot access{where}: {exc.strerror or exc}")
+        return EXIT_USAGE
+    except Exception as exc:  # a bug: one line by default, the traceback with --debug
+        if debug:
+            traceback.print_exc()
+        say(f"internal error: {type(exc).__name__}: {exc} (a bug in gantryctl; rerun with --debug for the "
+            "traceback and report it)")
+        return EXIT_INTERNAL
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)

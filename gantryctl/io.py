@@ -10,6 +10,7 @@ See ``docs/model_files.md``.
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 
 from .errors import GantryError
 from .fe import builders
+from .guards import check_frame_conditioning
 from .params import CraneParams, Frame, Material, Section
 
 if sys.version_info >= (3, 11):
@@ -113,7 +115,7 @@ class _Table:
                 raise GantryError("missing required table", field=f"{self.path}.{key}", expected="a TOML table")
             return None
         self.used.add(key)
-        return _Table(self.data[key], f"{self.path}.{key}")
+        return _Table(self.data[key], f"{self.path}.{key}" if self.path else key)
 
     def done(self):
         unknown = sorted(set(self.data) - self.used)
@@ -147,15 +149,35 @@ def read_toml(path, *, kind="frame"):
         cand = models_dir() / f"{p.name}.toml"
         if cand.exists():
             p = cand
+    what = "model" if kind == "frame" else kind
+    fld = "path" if kind == "frame" else kind
     if not p.exists():
-        what = "model" if kind == "frame" else kind
-        raise GantryError(f"{what} file not found", field="path" if kind == "frame" else kind, value=str(path),
+        raise GantryError(f"{what} file not found", field=fld, value=str(path),
                           expected=f"an existing .toml file or a shipped {what} name: "
                           + ", ".join(m.stem for m in shipped_models(kind)))
+    if p.is_dir():
+        raise GantryError(f"is a directory, not a {what} file", field=fld, value=str(path),
+                          expected="a .toml file")
     try:
-        return tomllib.loads(p.read_text()), p
+        size = p.stat().st_size
+        if size > MAX_INPUT_BYTES:
+            raise GantryError(f"too large for a {what} file ({size / 2**20:.1f} MiB)", field=fld, value=str(path),
+                              expected=f"a TOML file under {MAX_INPUT_BYTES // 2**20} MiB")
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise GantryError(f"cannot read the {what} file ({exc.strerror or exc})", field=fld, value=str(path),
+                          expected="a readable .toml file") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise GantryError(f"not a text file (byte {exc.start} is not UTF-8)", field=fld, value=str(path),
+                          expected=f"a UTF-8 TOML {what} file") from None
+    try:
+        return tomllib.loads(text), p
     except tomllib.TOMLDecodeError as exc:
         raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    except RecursionError:
+        raise GantryError("not valid TOML: nested too deeply", source=str(p)) from None
 
 
 def load_model(path) -> Model:
@@ -183,6 +205,9 @@ def load_model(path) -> Model:
 
 
 _FRAME_SECTIONS = ("model", "materials", "sections", "frame")
+
+#: Largest input file read [bytes]; model and scenario files are a few kB.
+MAX_INPUT_BYTES = 16 * 2**20
 
 
 def parse_model(data: dict, source="<dict>") -> Model:
@@ -226,6 +251,7 @@ def parse_model(data: dict, source="<dict>") -> Model:
     ft = root.sub("frame")
     frame = _build_frame(ft, name, mats, secs)
     ft.done()
+    check_frame_conditioning(frame)
     extra = {k: v for k, v in data.items() if k not in _FRAME_SECTIONS}
     root.used.update(extra)
     return Model(name=name, frame=frame, source=source, description=desc, extra=extra)
@@ -244,6 +270,10 @@ def _build_frame(ft, name, mats, secs):
     if kind == "beam":
         mat, sec = _pick(ft, "material", mats, "material"), _pick(ft, "section", secs, "section")
         sup = ft.get("supports", ["pinned_torsion", "roller_x"])
+        if not isinstance(sup, list) or len(sup) != 2:
+            raise GantryError("a beam has two supports: the left and the right end", field="frame.supports",
+                              value=sup, expected='[left, right], e.g. ["pinned_torsion", "roller_x"] or ["fixed", '
+                                                  '"fixed"]')
         frame = builders.beam(name, _pos(ft, "length"), _int(ft, "n_elements"), mat, sec, supports=tuple(sup))
     elif kind == "portal":
         frame = builders.portal(name, _pos(ft, "span"), _pos(ft, "height"), _int(ft, "n_top"), _int(ft, "n_leg"),
@@ -323,13 +353,17 @@ def _int(t, key):
     v = t.req(key, "int")
     if v < 1:
         raise GantryError("must be >= 1", field=f"{t.path}.{key}", value=v, expected="an integer >= 1")
+    if v > builders.MAX_ELEMENTS:
+        raise GantryError("too many elements", field=f"{t.path}.{key}", value=v,
+                          expected=f"at most {builders.MAX_ELEMENTS} elements in the whole frame")
     return v
 
 
 def _vec3(t, key):
     v = t.get(key)
-    if not isinstance(v, list) or len(v) != 3 or not all(isinstance(c, (int, float)) for c in v):
-        raise GantryError("must be a list of 3 numbers", field=f"{t.path}.{key}", value=v, expected="[x, y, z]")
+    if (not isinstance(v, list) or len(v) != 3
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+        raise GantryError("must be a list of 3 finite numbers", field=f"{t.path}.{key}", value=v, expected="[x, y, z]")
     return tuple(float(c) for c in v)
 
 

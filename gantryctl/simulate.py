@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .errors import GantryError, check_positive
+from .errors import GantryError, check_nonnegative, check_positive
+from .guards import check_run_size, check_static_sag
 from .fe.assemble import FEModel, assemble
 from .io import Model, load_model, models_dir, read_toml
 from .loads import (STANDARD_GRAVITY, TopBeam, Trajectory, moving_mass_factors,
@@ -365,21 +366,34 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
     dt = check_positive("dt", dt, unit="s")
     model = frame_or_model if isinstance(frame_or_model, FEModel) else assemble(frame)
     top = TopBeam(frame, model.R)
+    x_start = float(np.asarray(trajectory.position(np.array([0.0])))[0])
+    if not (math.isfinite(x_start) and -1e-9 * top.length <= x_start <= top.length * (1 + 1e-9)):
+        raise GantryError("the trolley starts off the top beam", field="trajectory.x0", value=x_start,
+                          expected=f"0 <= x0 <= {top.length:g} m along the top beam")
     if t_end is None:
         te = trajectory.exit_time(top.length)
         if te is None:
             raise GantryError("t_end is needed for this trajectory", field="t_end",
                               expected="an end time [s] (only constant-velocity runs default to the beam exit)")
+        if te <= 0.0:
+            v = getattr(trajectory, "v", None)
+            raise GantryError("the trolley starts at a beam end moving off the beam: it leaves at once",
+                              field="trajectory.v", value=v,
+                              expected="a speed towards the beam (v > 0 from the left end, v < 0 from the right)")
         t_end = te
     try:
         t_end = float(t_end)
     except (TypeError, ValueError):
         raise GantryError("must be a number", field="t_end", value=t_end, expected=f">= dt = {dt:g} s") from None
-    if not math.isfinite(t_end) or t_end < dt * (1.0 - 1e-12):
-        raise GantryError("end time must be finite and at least one step", field="t_end", value=t_end,
+    if not math.isfinite(t_end) or t_end <= 0.0:
+        raise GantryError("end time must be finite and > 0", field="t_end", value=t_end, expected="> 0 s")
+    _check_dt_resolves_frame(model, dt)
+    if t_end < dt * (1.0 - 1e-12):
+        raise GantryError("end time shorter than one step", field="t_end", value=t_end,
                           expected=f">= dt = {dt:g} s")
     if method not in ("woodbury", "refactor"):
         raise GantryError("unknown integration method", field="method", value=method, expected="woodbury or refactor")
+    check_run_size(t_end, dt, 6 * (len(tuple(nodes)) + 1) + 12 + (model.n_free if store_states else 0))
     if initial not in ("rest", "static"):
         raise GantryError("unknown initial condition", field="initial", value=initial, expected="rest or static")
     ns = int(math.floor(t_end / dt + 1e-9))
@@ -443,6 +457,23 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
                      nodes_static=st[:, 1:].copy(),
                      series={"x_T_dot": xd, "x_T_ddot": xdd, "element": kel.astype(np.int32)}, meta=meta,
                      states=run.states)
+
+
+#: Fewest time steps per period of the frame's first mode [-]: a coarser step does not
+#: resolve the response (Newmark stays stable, the answer is wrong).
+MIN_STEPS_PER_PERIOD = 4
+
+
+def _check_dt_resolves_frame(model, dt, field="dt"):
+    """Refuse a time step that does not resolve the frame's first mode."""
+    from .fe.assemble import modal_analysis
+
+    f1 = float(modal_analysis(model, 1, check=False).frequencies_hz[0])
+    if f1 > 0 and dt > 1.0 / (MIN_STEPS_PER_PERIOD * f1):
+        raise GantryError(f"time step too coarse for the frame's first mode ({f1:.4g} Hz, period "
+                          f"{1 / f1:.4g} s)", field=field, value=dt,
+                          expected=f"dt <= {1 / (MIN_STEPS_PER_PERIOD * f1):.4g} s (>= {MIN_STEPS_PER_PERIOD} "
+                                   "steps per period; 20 or more for accuracy)")
 
 
 def _static_vector(model, top, lu_K, x0, t0, P):
@@ -560,16 +591,45 @@ class CraneScenario:
     specs: tuple
 
 
+#: The load cases a scenario file can declare.
+SCENARIO_CASES = ("I", "II", "III", "MSD")
+
+
 def scenario_case(path):
-    """The load case ("I", "II" or "III") a scenario file declares (default II).
+    """The load case ("I", "II", "III" or "MSD") a scenario file declares (default II).
 
     Parameters
     ----------
     path : str or Path
         Scenario file or shipped name.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    GantryError
+        For a missing ``[scenario]`` table, an unknown case, or a missing case in a file
+        that has case I/III/MSD keys.
     """
-    data, _ = _read_toml(path)
-    return str(data.get("scenario", {}).get("case", "II"))
+    data, p = _read_toml(path)
+    s = data.get("scenario")
+    if not isinstance(s, dict):
+        raise GantryError("missing [scenario] table", field="scenario", expected="a [scenario] table",
+                          source=str(p))
+    if "case" not in s:
+        crane_keys = sorted(set(s) & {"crane", "initial", "drive", "flexibility", "coupling", "sweep", "msd"})
+        if crane_keys:  # a case I/III or MSD file without its case: do not read it as case II
+            raise GantryError("missing required key (this file has " + ", ".join(crane_keys) + ", so it is not "
+                              "a case II scenario, the default)", field="scenario.case", source=str(p),
+                              expected='case = "I", "III" or "MSD"')
+        return "II"
+    case = s["case"]
+    if case not in SCENARIO_CASES:
+        raise GantryError("unknown load case", field="scenario.case", value=case, source=str(p),
+                          expected=", ".join(f'"{c}"' for c in SCENARIO_CASES))
+    return case
 
 
 def load_crane_scenario(path) -> CraneScenario:
@@ -628,8 +688,18 @@ def run_crane_scenario(scn: CraneScenario, *, progress=None, dt=None, t_end=None
             kw["dt"] = dt
         if t_end is not None:
             kw["t_end"] = t_end
-        out[sp_.label] = run_crane(sp_.frame, sp_.crane, progress=progress, **kw)
+        try:
+            out[sp_.label] = run_crane(sp_.frame, sp_.crane, progress=progress, **kw)
+        except GantryError as exc:
+            raise _in_scenario(exc, scn, sp_.label, dt=dt, t_end=t_end) from None
     return out
+
+
+def _number(name, v):
+    """A finite number from a scenario file (bools and strings refused)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise GantryError("must be a finite number", field=name, value=v, expected="a number")
+    return float(v)
 
 
 def load_msd_scenario(path):
@@ -665,14 +735,25 @@ def load_msd_scenario(path):
         for key in ("M", "C", "K", "m", "l"):
             if key not in m:
                 raise GantryError("missing required key", field=f"scenario.msd.{key}", expected="a number")
-        sys_ = MSDPendulum(**{k: float(v) for k, v in m.items()})
-        kw = {"theta0": math.radians(float(s.get("theta0_deg", 0.0))), "y0": float(s.get("y0", 0.0)),
+        sys_ = MSDPendulum(**{k: _number(f"scenario.msd.{k}", v) for k, v in m.items()})
+        theta0 = _number("scenario.theta0_deg", s.get("theta0_deg", 0.0))
+        if not abs(theta0) < 90.0:
+            raise GantryError("initial swing out of range", field="scenario.theta0_deg", value=theta0,
+                              expected="|theta0_deg| < 90")
+        kw = {"theta0": math.radians(theta0), "y0": _number("scenario.y0", s.get("y0", 0.0)),
               "t_end": check_positive("scenario.t_end", s.get("t_end"), unit="s"),
               "dt": check_positive("scenario.dt", s.get("dt", 0.001), unit="s"),
               "coupling": s.get("coupling", "corrected")}
         f = s.get("force")
         if f is not None:
-            amp = float(f.get("amplitude", 0.0))
+            if not isinstance(f, dict):
+                raise GantryError("must be a table", field="scenario.force", value=f,
+                                  expected="[scenario.force] with amplitude [N] and frequency_hz [Hz]")
+            bad = sorted(set(f) - {"amplitude", "frequency_hz"})
+            if bad:
+                raise GantryError("unknown key(s): " + ", ".join(bad), field=f"scenario.force.{bad[0]}",
+                                  expected="amplitude, frequency_hz")
+            amp = _number("scenario.force.amplitude", f.get("amplitude", 0.0))
             w = 2 * math.pi * check_positive("scenario.force.frequency_hz", f.get("frequency_hz"), unit="Hz")
             kw["force"] = lambda t, a=amp, w=w: a * math.sin(w * t)  # noqa: E731
         return s.get("name", p.stem), str(p), sys_, kw
@@ -734,7 +815,10 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     name = s.get("name") or Path(source).stem
     frame_model = _frame_model(s, base)
     loads = s.get("loads", ["mass"])
-    loads = [loads] if isinstance(loads, str) else list(loads)
+    loads = [loads] if isinstance(loads, str) else loads
+    if not isinstance(loads, list) or not loads:
+        raise GantryError("must name at least one load model", field="scenario.loads", value=loads,
+                          expected='"force", "mass" or a non-empty list of them')
     for ld in loads:
         if ld not in ("force", "mass"):
             raise GantryError("unknown load model", field="scenario.loads", value=ld, expected='"force" or "mass"')
@@ -742,11 +826,19 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     if masses is None:
         raise GantryError("missing required key", field="scenario.mass", expected="trolley mass [kg] (or a list)")
     masses = list(masses) if isinstance(masses, list) else [masses]
+    if not masses:
+        raise GantryError("must give at least one mass", field="scenario.mass", value=[],
+                          expected="trolley mass [kg] (or a non-empty list)")
     for mv in masses:
-        check_positive("scenario.mass", mv, unit="kg")
+        if isinstance(mv, (bool, str)):
+            raise GantryError("must be a number", field="scenario.mass", value=mv, expected="> 0 kg")
+    masses = [check_positive("scenario.mass", mv, unit="kg") for mv in masses]
     force = s.get("force")
     if force is not None:
-        fa = np.asarray(force, dtype=float)
+        try:
+            fa = np.asarray(force, dtype=float) if not isinstance(force, (str, bool, dict)) else np.zeros(0)
+        except (TypeError, ValueError):
+            fa = np.zeros(0)
         if fa.shape != (3,) or not np.all(np.isfinite(fa)):
             raise GantryError("force must be 3 finite components", field="scenario.force", value=force,
                               expected="[Fx, Fy, Fz] in N")
@@ -755,12 +847,17 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
         raise GantryError("give [scenario.trajectory] or [[scenario.trajectories]]", field="scenario.trajectory",
                           expected="exactly one of the two")
     if "trajectory" in s:
-        trajs = [(s["trajectory"].get("label", ""), trajectory_from_dict(s["trajectory"], field="scenario.trajectory"))]
+        tr = trajectory_from_dict(s["trajectory"], field="scenario.trajectory")
+        trajs = [(str(s["trajectory"].get("label", "")), tr)]
     else:
         trajs = []
+        if not isinstance(s["trajectories"], list) or not s["trajectories"]:
+            raise GantryError("must list at least one trajectory", field="scenario.trajectories",
+                              value=s["trajectories"] if not isinstance(s["trajectories"], dict) else "a table",
+                              expected="[[scenario.trajectories]] tables")
         for i, td in enumerate(s["trajectories"]):
-            trajs.append((str(td.get("label", f"T{i + 1}")),
-                          trajectory_from_dict(td, field=f"scenario.trajectories[{i}]")))
+            tr = trajectory_from_dict(td, field=f"scenario.trajectories[{i}]")
+            trajs.append((str(td.get("label", f"T{i + 1}")), tr))
     dt = check_positive("scenario.dt", s.get("dt"), unit="s")
     t_end = s.get("t_end")
     if t_end is not None:
@@ -768,15 +865,25 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
         if t_end < dt:
             raise GantryError("end time shorter than one step", field="scenario.t_end", value=t_end,
                               expected=f">= dt = {dt:g} s")
-    damping = float(s.get("damping", 0.0))
+    damping = check_nonnegative("scenario.damping", s.get("damping", 0.0))
+    if damping >= 1.0:
+        raise GantryError("damping ratio out of range", field="scenario.damping", value=damping,
+                          expected="0 <= damping < 1")
     runs = []
     for ld in loads:
         for mv in masses:
             for tl, tr in trajs:
                 parts = [ld] + ([f"{mv:g}kg"] if len(masses) > 1 else []) + ([tl] if len(trajs) > 1 and tl else [])
                 runs.append(Case2Spec("/".join(parts), ld, float(mv), force if ld == "force" else None, tr))
+    g = check_positive("scenario.g", s.get("g", STANDARD_GRAVITY), unit="m/s^2")
+    heaviest = max(max(masses) * g, float(np.linalg.norm(force)) if force is not None else 0.0)
+    check_static_sag(frame_model.frame, heaviest, field="scenario.mass" if force is None else "scenario.force")
     settings = {k: s[k] for k in ("method", "beta", "gamma", "g", "initial", "solver") if k in s}
-    settings["nodes"] = tuple(s.get("nodes", ()))
+    nodes = s.get("nodes", [])
+    if not isinstance(nodes, list) or not all(isinstance(n, str) for n in nodes):
+        raise GantryError("must be a list of node labels", field="scenario.nodes", value=nodes,
+                          expected='["label", ...]')
+    settings["nodes"] = tuple(nodes)
     for lab in settings["nodes"]:
         frame_model.frame.node_index(lab)
     return Scenario(name=name, description=s.get("description", ""), source=source, frame_model=frame_model,
@@ -803,6 +910,11 @@ def run_scenario(scenario, *, progress=None, dt=None, t_end=None, only=None):
         In the file's order.
     """
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if only is not None:
+        labels = [spec.label for spec in scn.runs]
+        bad = [o for o in only if o not in labels]
+        if bad:
+            raise GantryError("unknown run label", field="only", value=bad[0], expected=", ".join(labels))
     fem = assemble(scn.frame_model.frame)
     out = {}
     st = dict(scn.settings)
@@ -814,8 +926,32 @@ def run_scenario(scenario, *, progress=None, dt=None, t_end=None, only=None):
             kw["mass"] = spec.mass
         else:
             kw["force"] = spec.force if spec.force is not None else weight_force(spec.mass, st.get("g", STANDARD_GRAVITY))
-        out[spec.label] = simulate_moving_load(
-            fem, spec.trajectory, dt=dt or scn.dt, t_end=t_end or scn.t_end, damping=scn.damping,
-            progress=progress, label=spec.label, **kw, **st)
+        try:
+            out[spec.label] = simulate_moving_load(
+                fem, spec.trajectory, dt=dt or scn.dt, t_end=t_end or scn.t_end, damping=scn.damping,
+                progress=progress, label=spec.label, **kw, **st)
+        except GantryError as exc:
+            raise _in_scenario(exc, scn, spec.label, dt=dt, t_end=t_end) from None
     return out
+
+
+def _in_scenario(exc, scn, label, *, dt=None, t_end=None):
+    """``exc`` naming the scenario file, the run and the setting as written there."""
+    f = exc.field or ""
+    f_dt = "--dt" if dt is not None else "scenario.dt"
+    f_te = "--t-end" if t_end is not None else "scenario.t_end"
+    if f == "t_end / dt":
+        f = f"{f_te} / {f_dt}"
+    elif f == "dt":
+        f = f_dt
+    elif f == "t_end":
+        f = f_te
+    elif f in ("x0", "delta0", "theta0", "phi0"):
+        f = "scenario.initial." + f
+    elif f.startswith("trajectory") or f in ("mass", "force", "damping", "nodes", "g", "method", "initial",
+                                             "solver", "beta", "gamma", "coupling", "flexibility"):
+        f = "scenario." + f
+    new = type(exc)(f"{exc.message} (run {label!r})", field=f or None, value=exc.value, expected=exc.expected,
+                    source=exc.source or scn.source)
+    return new
 

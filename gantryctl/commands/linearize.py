@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+from pathlib import Path
 
 import numpy as np
 
+from .. import __version__
 from ..errors import GantryError
+from ..guards import check_output, check_static_sag
+from ..result import file_hash, save_arrays
 from ..io import load_model
 from ..linearize import load_crane_params, modal_summary, static_equilibrium, linearize_at
 from ..reduce import ReducedPlant, modal_basis
@@ -81,10 +86,19 @@ def dc_gains(sys):
 
 def run(args):
     """Run ``gantryctl linearize``."""
+    if args.out:  # a bad output path fails now, not after the work
+        check_output(args.out, field="--out", suffixes=(".npz",))
+    if not math.isfinite(args.at):
+        raise GantryError("must be a finite position", field="--at", value=args.at, expected="a position [m]")
+    if args.modes < 1:
+        raise GantryError("must be >= 1", field="--modes", value=args.modes, expected="an integer >= 1")
     model = load_model(args.model)
     crane = _crane(args, model)
     outputs = None if args.outputs is None else tuple(o.strip() for o in args.outputs.split(",") if o.strip())
     try:
+        # a crane far too heavy for the frame: the linearization about its sag is meaningless
+        check_static_sag(model.frame, (crane.m_T + crane.m_p) * crane.g,
+                         field="crane (--crane / --variant / --mp)")
         basis = modal_basis(model.frame, args.modes, static_correction=args.static_correction,
                             rayleigh_zeta=args.zeta)
         plant = ReducedPlant(basis, crane, planar=args.planar, rigid_cable=args.rigid_cable, outputs=outputs)
@@ -95,10 +109,17 @@ def run(args):
     poles, wn, zeta = modal_summary(sys)
     gains = dc_gains(sys)
     if args.out:
-        np.savez(args.out, A=np.asarray(sys.A), B=np.asarray(sys.B), C=np.asarray(sys.C), D=np.asarray(sys.D),
-                 state_names=np.array(sys.state_labels), input_names=np.array(sys.input_labels),
-                 output_names=np.array(sys.output_labels), s=args.at, x0=op.x, u0=op.u,
-                 trim_force=op.trim_force, poles=poles, frequencies_hz=basis.frequencies_hz)
+        info = {"gantryctl": __version__, "model": model.name, "model_file": str(model.source), "s": args.at,
+                "crane": dataclasses.asdict(crane), "n_modes": int(basis.n), "planar": bool(args.planar),
+                "rigid_cable": bool(args.rigid_cable), "zeta": args.zeta, "static_correction": args.static_correction}
+        if Path(str(model.source)).is_file():
+            info["model_hash"] = file_hash(model.source)
+        save_arrays(args.out, dict(
+            A=np.asarray(sys.A), B=np.asarray(sys.B), C=np.asarray(sys.C), D=np.asarray(sys.D),
+            state_names=np.array(sys.state_labels), input_names=np.array(sys.input_labels),
+            output_names=np.array(sys.output_labels), s=args.at, x0=op.x, u0=op.u,
+            trim_force=op.trim_force, poles=poles, frequencies_hz=basis.frequencies_hz,
+            info=np.array(json.dumps(info, default=str))))
     if args.json:
         out = {
             "model": model.name, "source": model.source, "s": args.at, "n_modes": basis.n,

@@ -7,13 +7,16 @@ The file's ``[scenario] case`` picks the load case.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 
 import numpy as np
 
 from ..analysis import summarize
 from ..errors import GantryError
-from ..result import check_writable, save_arrays
+from ..guards import check_output, slack_index
+from ..result import save_arrays
 from ..cases import crane_summary
 from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, save_results, scenario_case
 
@@ -68,10 +71,31 @@ def _truncation_lines(runs):
             for lab, r in runs.items() if r.info.get("truncated")]
 
 
+def _slack_truncated(run, crane):
+    """The run up to the cable going slack (tension k delta <= 0), marked truncated; or the run."""
+    if run.info.get("flexibility") not in ("cable", "full"):
+        return run
+    # an unstretched start (delta0 = 0, tension 0) is allowed: the weight stretches it at once
+    skip = 1 if run["delta"][0] == 0.0 else 0
+    i = slack_index(run["delta"][skip:], crane.k, run["delta_dot"][skip:], crane.c_delta)
+    if i is None:
+        return run
+    i += skip
+    msg = (f"the cable went slack at t = {run.time[i]:.4g} s (delta = {run['delta'][i]:.3g} m, tension <= 0): the "
+           "elastic-cable model no longer holds after it")
+    n = max(i, 1)
+    info = dict(run.info, truncated=True, message=msg, slack_time=float(run.time[i]))
+    return dataclasses.replace(run, time=run.time[:n], crane=run.crane[:n], x_ddot=run.x_ddot[:n],
+                               drive=run.drive[:n], frame=run.frame[:n], contact_force=run.contact_force[:n],
+                               iterations=run.iterations[:n], info=info)
+
+
 def _run_crane(args):
     scn = load_crane_scenario(args.scenario)
     runs = run_crane_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
                               only=args.only)
+    cranes = {sp_.label: sp_.crane for sp_ in scn.specs}
+    runs = {lab: _slack_truncated(r, cranes[lab]) for lab, r in runs.items()}
     rigid = next((r for lab, r in runs.items() if r.info.get("flexibility") == "rigid"), None)
     summaries = []
     for lab, r in runs.items():
@@ -111,9 +135,12 @@ def _run_msd(args):
     from ..simulate import load_msd_scenario
 
     name, source, sys_, kw = load_msd_scenario(args.scenario)
-    if args.dt:
+    if args.only:
+        raise GantryError("an MSD scenario has one run: --only does not apply", field="--only", value=args.only[0],
+                          expected="no --only")
+    if args.dt is not None:
         kw["dt"] = args.dt
-    if args.t_end:
+    if args.t_end is not None:
         kw["t_end"] = args.t_end
     r = sys_.run(**kw)
     dt = kw["dt"]
@@ -141,16 +168,15 @@ def run(args):
     case = scenario_case(args.scenario)
     # bad output paths fail now, not after the run
     if args.out:
-        check_writable(args.out, field="--out", suffixes=(".npz",))
+        check_output(args.out, field="--out", suffixes=(".npz",))
     if args.plot:
         if case not in ("I", "III"):
             raise GantryError("--plot draws the case I/III figure; this scenario is case " + str(case),
                               field="--plot", value=args.plot, expected="a case I or III scenario (or no --plot)")
-        check_writable(args.plot, field="--plot", suffixes=(".png", ".svg", ".pdf"))
-    if args.dt is not None and not args.dt > 0:
-        raise GantryError("must be positive", field="--dt", value=args.dt, expected="> 0 s")
-    if args.t_end is not None and not args.t_end > 0:
-        raise GantryError("must be positive", field="--t-end", value=args.t_end, expected="> 0 s")
+        check_output(args.plot, field="--plot", suffixes=(".png", ".svg", ".pdf"))
+    for opt, v in (("--dt", args.dt), ("--t-end", args.t_end)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise GantryError("must be finite and > 0", field=opt, value=v, expected="> 0 s")
     if case in ("I", "III"):
         return _run_crane(args)
     if case == "MSD":

@@ -12,7 +12,15 @@ import numpy as np
 from ..errors import GantryError
 from ..params import SUPPORT_KINDS, Frame, Material, Section
 
-__all__ = ["beam", "portal", "gantry", "FrameBuilder"]
+__all__ = ["beam", "portal", "gantry", "FrameBuilder", "MAX_ELEMENTS"]
+
+#: Most elements a frame may have [-]. Beyond it the dense modal and static solves of a
+#: model take minutes to hours and gigabytes (2 million elements hung the CLI): refused
+#: with a message instead. 20 000 elements (120 000 DOFs) is 40x the finest shipped mesh.
+MAX_ELEMENTS = 20_000
+
+# Largest node coordinate [m]: a frame of 1000 km is a unit mistake (mm for m).
+_MAX_COORD = 1.0e6
 
 
 class FrameBuilder:
@@ -28,6 +36,7 @@ class FrameBuilder:
 
     def __init__(self, tol=1e-9):
         self.tol = tol
+        self._cells = {}  # grid cell of size tol -> node indices (coincidence lookup in O(1))
         self.xyz = []
         self.labels = []
         self.el = []
@@ -37,13 +46,42 @@ class FrameBuilder:
         self.groups = []
 
     def node(self, xyz, label=None):
-        """Index of the node at ``xyz`` [m], created if new."""
+        """Index of the node at ``xyz`` [m], created if new.
+
+        Parameters
+        ----------
+        xyz : sequence of 3 float
+            Position [m].
+        label : str, optional
+            Label of a new node (or of an unlabelled existing one at ``xyz``).
+
+        Returns
+        -------
+        int
+        """
         p = np.asarray(xyz, dtype=float)
-        for i, q in enumerate(self.xyz):
-            if np.linalg.norm(p - q) <= self.tol:
-                if label is not None and self.labels[i].startswith("_"):
-                    self.labels[i] = str(label)
-                return i
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise GantryError("node coordinates must be 3 finite numbers",
+                              field=f"nodes.{label}" if label is not None else "nodes", value=p.tolist(),
+                              expected="[x, y, z] in m")
+        if np.abs(p).max() > _MAX_COORD:
+            raise GantryError("node coordinate out of range", field=f"nodes.{label}" if label is not None else "nodes",
+                              value=p.tolist(), expected=f"|x|, |y|, |z| <= {_MAX_COORD:g} m")
+        # a point within tol of a node lies in the node's grid cell or a neighbouring one
+        h = self.tol if self.tol > 0 else 1e-300
+        c = tuple(int(v) for v in np.floor(p / h))
+        best = None
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for i in self._cells.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
+                        if (best is None or i < best) and np.linalg.norm(p - self.xyz[i]) <= self.tol:
+                            best = i
+        if best is not None:
+            if label is not None and self.labels[best].startswith("_"):
+                self.labels[best] = str(label)
+            return best
+        self._cells.setdefault(c, []).append(len(self.xyz))
         self.xyz.append(p)
         self.labels.append(str(label) if label is not None else f"_{len(self.xyz)}")
         return len(self.xyz) - 1
@@ -52,10 +90,31 @@ class FrameBuilder:
         """Add a straight member from point ``a`` to ``b`` [m] split into ``n`` elements.
 
         Returns the element indices in order from ``a`` to ``b``.
+
+        Parameters
+        ----------
+        a, b : sequence of 3 float
+            End points [m].
+        n : int
+            Number of elements, 1 <= n and the frame's total <= :data:`MAX_ELEMENTS`.
+        material, section : Material, Section
+            Properties.
+        vecxz : sequence of 3 float
+            Orientation vector (local x-z plane).
+        group : str
+            Element group name.
+
+        Returns
+        -------
+        list of int
         """
-        if int(n) != n or n < 1:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer, float)) or int(n) != n or n < 1:
             raise GantryError("element count must be a positive integer", field=f"{group}.n_elements",
                               value=n, expected=">= 1")
+        if len(self.el) + int(n) > MAX_ELEMENTS:
+            raise GantryError("too many elements", field=f"{group}.n_elements", value=int(n),
+                              expected=f"at most {MAX_ELEMENTS} elements in the whole frame "
+                                       f"({len(self.el)} already)")
         a, b = np.asarray(a, float), np.asarray(b, float)
         ids = []
         prev = self.node(a)
@@ -142,6 +201,10 @@ def beam(name, length, n_elements, material: Material, section: Section,
         Support kinds at the left and right ends; default is simply supported
         (pins with torsion held at the left end, a roller along x at the right).
     """
+    if isinstance(supports, str) or not hasattr(supports, "__len__") or len(supports) != 2:
+        raise GantryError("a beam has two supports: the left and the right end", field="frame.supports",
+                          value=supports if isinstance(supports, (str, list, tuple)) else repr(supports),
+                          expected='[left, right], e.g. ["pinned_torsion", "roller_x"]')
     fb = FrameBuilder()
     top = fb.member((0, 0, 0), (length, 0, 0), n_elements, material, section, (0, 0, 1), "beam")
     cp = _centre_node(fb, top, length)
