@@ -588,10 +588,16 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
     kind = dr.get("kind", "fixed")
     if case == "I" and kind != "fixed":
         raise GantryError("case I holds the trolley still", field="scenario.drive.kind", value=kind, expected="fixed")
+    nodes = sc.get("nodes", [])
+    if not isinstance(nodes, list) or not all(isinstance(n, str) for n in nodes):
+        raise GantryError("must be a list of node labels", field="scenario.nodes", value=nodes,
+                          expected='["label", ...]')
+    for n in nodes:
+        frame_model.frame.node_index(n)
     common = dict(dt=_num(sc, "dt", 0.005, path="scenario", positive=True),
                   t_end=_num(sc, "t_end", path="scenario", positive=True),
                   coupling=sc.get("coupling", "corrected"), planar=bool(sc.get("planar", False)),
-                  nodes=tuple(sc.get("nodes", ())))
+                  nodes=tuple(nodes))
     base = {"damping": _num(sc, "damping", 0.0, path="scenario", nonneg=True), **init, **base_crane,
             "section_scale": 1.0, "distance": dr.get("distance"), "omega_factor": dr.get("omega_factor")}
     flex = sc.get("flexibility", "full")
@@ -603,12 +609,6 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
         if not isinstance(fl, str) or fl not in FLEXIBILITIES:
             raise GantryError("unknown flexibility", field="scenario.flexibility", value=fl,
                               expected=", ".join(FLEXIBILITIES))
-    nodes = sc.get("nodes", [])
-    if not isinstance(nodes, list) or not all(isinstance(n, str) for n in nodes):
-        raise GantryError("must be a list of node labels", field="scenario.nodes", value=nodes,
-                          expected='["label", ...]')
-    for n in nodes:
-        frame_model.frame.node_index(n)
     for key in ("coupling",):
         if key in sc and not isinstance(sc[key], str):
             raise GantryError("must be a string", field=f"scenario.{key}", value=sc[key],
