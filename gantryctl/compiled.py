@@ -1,87 +1,291 @@
-"""Compile CasADi Functions to native code once and cache the shared library.
+"""Compile CasADi Functions to native code once per machine and cache the libraries.
 
 CasADi's SX virtual machine interprets each instruction; the crane's coupled-step
 Function has ~10^4 of them (~240 us a call). Generated C compiled by gcc runs it in
-a few microseconds. Libraries are cached by a hash of the generated source under
-``$GANTRYCTL_CACHE`` (default ``~/.cache/gantryctl``), so each distinct model is
-compiled once per machine (~1-3 s). Without a working C compiler the interpreted
-Function is returned unchanged: slower, same numbers.
+a few microseconds.
+
+Every compiled artefact lives in :func:`cache_dir` (``$GANTRYCTL_CACHE``, else the
+user cache folder ``$XDG_CACHE_HOME/gantryctl`` or ``~/.cache/gantryctl``), named by a
+key that is computed **without generating C**: a hash of the Function's serialization
+(a few ms to ~40 ms for the largest pass, against ~80 ms to generate its C) together
+with the compiler flags, the CasADi version and the platform. A warm call therefore
+only hashes and loads: it writes no C and runs no compiler. A cold call writes the C
+into a private temporary folder (never the working directory), runs gcc there and
+moves the library into the cache atomically, so concurrent processes can share one
+cache.
+
+Compilation runs on a small thread pool (one worker per available core):
+:func:`native_vector` returns at once and the library is waited for at the first call,
+so the several libraries one simulator needs compile side by side. Without a working
+C compiler (or with ``GANTRYCTL_NO_COMPILE`` set) the interpreted Function is used:
+slower, same numbers.
+
+Environment
+-----------
+``GANTRYCTL_CACHE``
+    Cache folder (the libraries go in its ``casadi`` subfolder).
+``GANTRYCTL_CC``
+    C compiler to use (default: ``gcc``, else ``cc`` on ``PATH``).
+``GANTRYCTL_NO_COMPILE``
+    Non-empty: never compile; use CasADi's interpreter.
+``GANTRYCTL_COMPILE_LOG``
+    Path of a file that gets one line per compiler run (name, seconds): lets a test
+    or a user check that a warm run compiled nothing.
 """
 
 from __future__ import annotations
 
+import concurrent.futures as _cf
+import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
 import threading
+import time
 import warnings
+import weakref
 from pathlib import Path
-
-import ctypes
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir"]
+__all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library",
+           "compile_count"]
 
-_LOCK = threading.Lock()
-_LOADED = {}
+_LOCK = threading.RLock()
+_LOADED = {}  # library path -> loaded casadi external
+_KEYS = weakref.WeakKeyDictionary()  # Function -> {flags: key}: hash each Function once per process
+_PENDING = {}  # library path -> Future (one compile per library per process)
+_POOL = None
+_COUNT = [0]
+
+
+def _after_fork_in_child():
+    """A forked child has none of the parent's compiler threads: start afresh."""
+    global _POOL, _LOCK
+    _POOL = None
+    _LOCK = threading.RLock()
+    _PENDING.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def cache_dir():
-    """Folder of the compiled libraries (created on demand)."""
-    d = Path(os.environ.get("GANTRYCTL_CACHE", Path.home() / ".cache" / "gantryctl")) / "casadi"
+    """Folder of the compiled libraries (created on demand).
+
+    Returns
+    -------
+    pathlib.Path
+        ``$GANTRYCTL_CACHE/casadi`` if the variable is set, else
+        ``$XDG_CACHE_HOME/gantryctl/casadi`` (``~/.cache/gantryctl/casadi``).
+    """
+    root = os.environ.get("GANTRYCTL_CACHE")
+    if not root:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gantryctl"
+    d = Path(root) / "casadi"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
 
-def _build_library(fun, opt):
-    """Path of the cached shared library of ``fun`` (compiled now if missing), or None."""
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None or os.environ.get("GANTRYCTL_NO_COMPILE"):
+def compile_count():
+    """Number of compiler runs this process has started (cache misses).
+
+    Returns
+    -------
+    int
+    """
+    return _COUNT[0]
+
+
+def _compiler():
+    if os.environ.get("GANTRYCTL_NO_COMPILE"):
         return None
-    name = fun.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
+    cc = os.environ.get("GANTRYCTL_CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+def _cpu_model():
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def function_key(fun: ca.Function, flags=("-O1",)):
+    """Cache key of ``fun`` compiled with ``flags``, computed without generating C.
+
+    The SHA-1 of the Function's serialization (which holds every instruction and
+    constant), the flags, the CasADi version and the platform; with ``-march=native``
+    also the CPU model. Memoised per Function object for the life of the process.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        The Function.
+    flags : sequence of str
+        Compiler flags.
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    flags = tuple(flags)
+    try:
+        memo = _KEYS.setdefault(fun, {})
+    except TypeError:  # pragma: no cover - not weak-referenceable
+        memo = {}
+    key = memo.get(flags)
+    if key is None:
+        h = hashlib.sha1(fun.serialize().encode())
+        extra = [ca.__version__, platform.machine(), platform.system(), " ".join(flags)]
+        if any("native" in f for f in flags):
+            extra.append(_cpu_model())
+        h.update("\0".join(extra).encode())
+        key = memo[flags] = h.hexdigest()[:16]
+    return key
+
+
+def _pool():
+    global _POOL
+    with _LOCK:
+        if _POOL is None:
+            try:
+                n = len(os.sched_getaffinity(0))
+            except AttributeError:  # pragma: no cover - not on Linux
+                n = os.cpu_count() or 1
+            _POOL = _cf.ThreadPoolExecutor(max_workers=max(1, min(n, 4)), thread_name_prefix="gantryctl-cc")
+        return _POOL
+
+
+def _log(name, seconds):
+    path = os.environ.get("GANTRYCTL_COMPILE_LOG")
+    if path:
+        with open(path, "a") as fh:
+            fh.write(f"compiled {name} in {seconds:.2f} s\n")
+
+
+def _compile(cc, src, lib, tmp, flags, name):
+    """Run the compiler on ``src`` in ``tmp`` and move the result to ``lib`` (path, or None)."""
+    try:
+        out = Path(tmp, lib.name)
+        t0 = time.perf_counter()
         try:
-            os.chdir(tmp)
-            src = fun.generate(f"{name}.c", {"with_header": False})
-            text = Path(tmp, src).read_text()
-        finally:
-            os.chdir(cwd)
-        key = hashlib.sha1((text + opt).encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{name}_{key}.so"
-        with _LOCK:
-            if not lib.exists():
-                tmp_lib = Path(tmp, lib.name)
-                try:
-                    subprocess.run([cc, opt, "-shared", "-fPIC", "-w", "-o", str(tmp_lib), str(Path(tmp, src)), "-lm"],
-                                   check=True, capture_output=True, timeout=300)
-                except (subprocess.SubprocessError, OSError) as exc:  # pragma: no cover - no usable compiler
-                    warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
-                    return None
-                shutil.move(str(tmp_lib), lib)
-    return lib
+            subprocess.run([cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"],
+                           check=True, capture_output=True, timeout=600, cwd=tmp)
+        except (subprocess.SubprocessError, OSError) as exc:
+            warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
+            return None
+        _log(name, time.perf_counter() - t0)
+        os.replace(out, lib)  # atomic: another process sees the whole library or none
+        return lib
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def library(fun: ca.Function, flags=("-O1",)):
+    """Future of the cached shared library of ``fun`` (a path), compiling it if missing.
+
+    A library already in :func:`cache_dir` gives a finished future at the cost of one
+    hash (no C is written, no compiler runs). Otherwise the C is generated into a new
+    temporary folder and the compiler is started there on the thread pool.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        Function to compile.
+    flags : sequence of str
+        Compiler flags, e.g. ``("-O1",)``.
+
+    Returns
+    -------
+    concurrent.futures.Future
+        Resolves to the library's :class:`~pathlib.Path`, or None when no compiler is
+        available or compiling failed.
+    """
+    flags = tuple(flags)
+    done = _cf.Future()
+    cc = _compiler()
+    if cc is None:
+        done.set_result(None)
+        return done
+    name = fun.name()
+    lib = cache_dir() / f"{name}_{function_key(fun, flags)}.so"
+    with _LOCK:
+        fut = _PENDING.get(str(lib))
+        if fut is not None:
+            return fut
+        if lib.exists():
+            done.set_result(lib)
+            return done
+        tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(fun)
+        src = cg.generate(tmp + os.sep)  # the prefix is a folder: nothing in the working directory
+        _COUNT[0] += 1
+        fut = _pool().submit(_compile, cc, src, lib, tmp, flags, name)
+        _PENDING[str(lib)] = fut
+        return fut
 
 
 class NativeVectorFunction:
     """Direct ctypes call of a compiled one-vector-in, one-vector-out CasADi Function.
 
     The Python-to-CasADi call costs ~15-35 us in argument conversion; calling the
-    generated C entry point on preallocated numpy buffers costs ~2 us.
+    generated C entry point on preallocated numpy buffers costs ~2 us. The input and
+    output buffers exist from construction on; the library is loaded at the first call
+    (waiting for its compilation if that is still running), so several libraries can
+    compile at once.
 
     Parameters
     ----------
-    lib : str or Path
-        Shared library produced from ``fun``.
+    lib : str, Path or concurrent.futures.Future
+        Shared library produced from ``fun``, or a future of it (see :func:`library`);
+        None (or a future of None) evaluates the interpreted Function instead.
     fun : casadi.Function
         The Function (dense input and output vectors).
+    flags : sequence of str
+        The flags ``lib`` was compiled with: a process forked while the compilation was
+        running (its thread is not in the child) looks the library up again with them.
     """
 
-    def __init__(self, lib, fun):
-        name = fun.name()
+    def __init__(self, lib, fun, flags=("-O1",)):
+        self.fun = fun
+        self._lib_src = lib
+        self._flags = tuple(flags)
+        self._pid = os.getpid()
+        self._lib = None
+        self.inbuf = np.zeros(fun.nnz_in(0))
+        self.outbuf = np.zeros(fun.nnz_out(0))
+        self._args = ()
+        self._bound = False
+        self._call = self._bind
+
+    def _bind(self, *_):
+        """First call: load the library (or fall back to the interpreter), then evaluate."""
+        lib = self._lib_src
+        if isinstance(lib, _cf.Future):
+            # in a forked child the parent's future may never resolve: ask the cache again
+            lib = lib.result() if os.getpid() == self._pid else library(self.fun, self._flags).result()
+        if lib is None:
+            def interp(*_a):
+                self.outbuf[:] = np.asarray(self.fun(self.inbuf)).ravel()
+                return 0
+
+            self._call = interp
+            self._bound = True
+            return interp()
+        name = self.fun.name()
         self._lib = ctypes.CDLL(str(lib))
         f = getattr(self._lib, name)
         f.restype = ctypes.c_int
@@ -90,18 +294,22 @@ class NativeVectorFunction:
         sz = [ctypes.c_longlong(0) for _ in range(4)]
         work(*(ctypes.byref(x) for x in sz))
         n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
-        self.inbuf = np.zeros(fun.nnz_in(0))
-        self.outbuf = np.zeros(fun.nnz_out(0))
         self._iw = np.zeros(n_iw, dtype=np.int64)
         self._w = np.zeros(n_w)
         self._arg = (ctypes.c_void_p * n_arg)()
         self._res = (ctypes.c_void_p * n_res)()
         self._arg[0] = self.inbuf.ctypes.data
         self._res[0] = self.outbuf.ctypes.data
-        self._call = f
         self._args = (self._arg, self._res, self._iw.ctypes.data_as(ctypes.c_void_p),
                       self._w.ctypes.data_as(ctypes.c_void_p), 0)
-        self.fun = fun
+        self._call = f
+        self._bound = True
+        return f(*self._args)
+
+    @property
+    def ready(self):
+        """True once the library is loaded (or known to be unavailable)."""
+        return self._bound
 
     def share_input(self, other):
         """Read the input from ``other``'s buffer (two Functions with one input layout).
@@ -114,10 +322,21 @@ class NativeVectorFunction:
         if other.inbuf.size != self.inbuf.size:
             raise ValueError("input sizes differ")
         self.inbuf = other.inbuf
-        self._arg[0] = self.inbuf.ctypes.data
+        if self._lib is not None:
+            self._arg[0] = self.inbuf.ctypes.data
 
     def __call__(self, v):
-        """Evaluate at ``v``; returns the shared output buffer (copy what you keep)."""
+        """Evaluate at ``v``; returns the shared output buffer (copy what you keep).
+
+        Parameters
+        ----------
+        v : ndarray
+            Input vector (the input buffer itself is not copied).
+
+        Returns
+        -------
+        ndarray
+        """
         if v is not self.inbuf:
             self.inbuf[:] = v
         if self._call(*self._args):
@@ -128,8 +347,9 @@ class NativeVectorFunction:
 def native_vector(fun: ca.Function, *, enabled=True, opt="-O1"):
     """A fast callable ``v -> out`` for a dense vector-to-vector CasADi Function.
 
-    Compiled through C and called with ctypes when a compiler is available, else the
-    interpreted Function wrapped to the same interface.
+    Compiled through C (in the background: the first call waits) and called with
+    ctypes when a compiler is available, else the interpreted Function wrapped to the
+    same interface.
 
     Parameters
     ----------
@@ -139,15 +359,21 @@ def native_vector(fun: ca.Function, *, enabled=True, opt="-O1"):
         False keeps the interpreter.
     opt : str
         gcc optimisation flag.
+
+    Returns
+    -------
+    callable
     """
-    lib = _build_library(fun, opt) if enabled else None
-    if lib is None:
+    if not enabled or _compiler() is None:
         return lambda v: np.asarray(fun(v)).ravel()
-    return NativeVectorFunction(lib, fun)
+    return NativeVectorFunction(library(fun, (opt,)), fun, (opt,))
 
 
-def native(fun: ca.Function, *, enabled=True, opt="-O1"):
+def native(fun: ca.Function, *, enabled=True, opt="-O1", flags=None):
     """A natively compiled copy of ``fun`` (same inputs and outputs), or ``fun`` itself.
+
+    The copy is a ``casadi.external`` of the cached library: it evaluates (numerically
+    and inside MX graphs) but has no derivatives; differentiate ``fun`` itself.
 
     Parameters
     ----------
@@ -158,12 +384,16 @@ def native(fun: ca.Function, *, enabled=True, opt="-O1"):
     opt : str
         gcc optimisation flag; -O1 compiles these long straight-line functions in a
         fraction of -O2's time for nearly the same speed.
+    flags : sequence of str, optional
+        All compiler flags (overrides ``opt``).
 
     Returns
     -------
     casadi.Function
     """
-    lib = _build_library(fun, opt) if enabled else None
+    if not enabled:
+        return fun
+    lib = library(fun, tuple(flags) if flags is not None else (opt,)).result()
     if lib is None:
         return fun
     with _LOCK:

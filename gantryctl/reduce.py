@@ -673,17 +673,40 @@ class _Core:
         self.elem_static, self.elem_lin = funs[1], funs[2]
 
     # -- integration --------------------------------------------------------------------
+    #: compiler flags of the reduced plant's native copies (part of their cache key)
+    JIT_FLAGS = ("-O3", "-march=native")
+
     def compiled(self, name, jit):
-        """Function ``name`` ("rhs", "gather", "rhs_elem"), or its JIT-compiled copy (gcc -O3, cached)."""
+        """Function ``name`` ("rhs", "gather", "rhs_elem"), or its natively compiled copy.
+
+        The copy comes from :func:`gantryctl.compiled.native`: C generated once into a
+        temporary folder, compiled with gcc ``JIT_FLAGS`` and kept in the on-disk cache
+        (:func:`gantryctl.compiled.cache_dir`), so later processes load it without
+        generating C or running the compiler, and nothing is written to the working
+        directory. It evaluates (also inside the MX step Functions) but has no
+        derivatives; differentiate the interpreted Function (``jit=False``).
+
+        Parameters
+        ----------
+        name : str
+            Which Function.
+        jit : bool
+            False returns the interpreted Function.
+
+        Returns
+        -------
+        casadi.Function or None
+            None when the plant has no such Function (``gather`` of a rigid frame).
+        """
         f = self._get(name)
         if not jit or f is None:
             return f
         with self._lock:
             fun = self._integrators.get(("jit", name))
             if fun is None:
-                fun = ca.Function(f"{f.name()}_jit", f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out(),
-                                  {"jit": True, "compiler": "shell",
-                                   "jit_options": {"compiler": "gcc", "flags": ["-O3", "-march=native", "-w"]}})
+                from .compiled import native
+
+                fun = native(f, flags=self.JIT_FLAGS)
                 self._integrators[("jit", name)] = fun
             return fun
 
