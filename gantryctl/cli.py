@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 
@@ -27,26 +28,63 @@ COMMANDS = {
 }
 
 
+def _exists(name):
+    """Whether ``gantryctl.commands.<name>`` is installed (found without importing it)."""
+    return importlib.util.find_spec(f"gantryctl.commands.{name}") is not None
+
+
 def _available():
-    out = {}
+    """Installed subcommands, imported: ``{name: (module, one-line help)}``."""
+    return {name: (importlib.import_module(f"gantryctl.commands.{name}"), help_)
+            for name, help_ in COMMANDS.items() if _exists(name)}
+
+
+def _command_in(argv):
+    """The subcommand named on the command line (the first word that is one), or None."""
+    for a in argv:
+        if a in ("-h", "--help"):
+            return None
+        if not a.startswith("-"):
+            return a if a in COMMANDS else None
+    return None
+
+
+def build_parser(only=...):
+    """The argparse parser with all available subcommands.
+
+    Parameters
+    ----------
+    only : str or None, optional
+        Import and fully define only this subcommand; the others are listed with their
+        one-line help from :data:`COMMANDS` but not imported (``None``: none is imported,
+        enough for ``gantryctl --help``). By default every subcommand is imported.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    p = argparse.ArgumentParser(prog="gantryctl", description="Flexible gantry crane modelling and control.")
+    sub = p.add_subparsers(dest="command", required=True)
     for name, help_ in COMMANDS.items():
+        if only is not ... and name != only:
+            if _exists(name):
+                sub.add_parser(name, help=help_, description=help_)
+            continue
         try:
-            out[name] = (importlib.import_module(f"gantryctl.commands.{name}"), help_)
+            mod = importlib.import_module(f"gantryctl.commands.{name}")
         except ModuleNotFoundError as exc:
             if exc.name != f"gantryctl.commands.{name}":
                 raise
-    return out
-
-
-def build_parser():
-    """The argparse parser with all available subcommands."""
-    p = argparse.ArgumentParser(prog="gantryctl", description="Flexible gantry crane modelling and control.")
-    sub = p.add_subparsers(dest="command", required=True)
-    for name, (mod, help_) in _available().items():
+            continue
         sp = sub.add_parser(name, help=help_, description=(mod.__doc__ or help_).strip().splitlines()[0])
         mod.add_arguments(sp)
         sp.set_defaults(_run=mod.run)
     return p
+
+
+def _parse(argv):
+    """Parse ``argv``, importing only the subcommand it names."""
+    return build_parser(only=_command_in(argv)).parse_args(argv)
 
 
 def main(argv=None):
@@ -70,7 +108,7 @@ def main(argv=None):
 
     # small dense factorizations are far slower with several BLAS threads on 2 cores
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    return guarded_main(lambda a: build_parser().parse_args(a), lambda args: args._run(args), argv)
+    return guarded_main(_parse, lambda args: args._run(args), argv)
 
 
 if __name__ == "__main__":  # pragma: no cover
