@@ -1,0 +1,185 @@
+"""The native-code cache (:mod:`gantryctl.compiled`): no files in the working directory,
+every compiled artefact reused by the next process, keys computed without generating C,
+the interpreter as the fallback, and forked children that still get their libraries."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gantryctl import compiled
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# a short coupled crane run (the coupling pass is compiled) and a reduced-plant run with
+# the JIT (the plant's right-hand side is compiled): every kind of compiled artefact
+SIM = textwrap.dedent("""
+    import numpy as np
+    from gantryctl.cases import run_crane
+    from gantryctl.eom import CraneParams
+    from gantryctl.io import load_model
+    from gantryctl.linearize import load_crane_params, static_equilibrium
+    from gantryctl.reduce import ReducedPlant, modal_basis
+
+    frame = load_model("portal_frame").frame
+    crane = CraneParams(m_T=50.0, m_p=200.0, l_p=1.0, k=2.5e5)
+    r = run_crane(frame, crane, theta0=0.05, t_end=0.05, flexibility="frame", planar=True,
+                  coupling="thesis", progress=False)
+    plant = ReducedPlant(modal_basis(frame, 2), load_crane_params(), planar=True)
+    op = static_equilibrium(plant, 0.5 * plant.basis.length)
+    U = np.zeros((3, 20))
+    U[0] = op.u[0] + 100.0
+    X = plant.simulate(op.x, U, dt=0.005, jit=True).states
+    print("ok", float(r["theta"][-1]), float(X[-1, 1]))
+""")
+
+
+def _gcc_wrapper(folder, log):
+    """``gcc`` and ``cc`` on a private PATH entry that record every call and run the real one."""
+    real = compiled.shutil.which("gcc") or compiled.shutil.which("cc")
+    folder.mkdir()
+    for name in ("gcc", "cc"):
+        w = folder / name
+        w.write_text(f'#!/bin/sh\necho "$PWD $*" >> "{log}"\nexec "{real}" "$@"\n')
+        w.chmod(0o755)
+    return real
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_second_process_compiles_nothing_and_no_file_lands_in_the_working_directory(tmp_path):
+    log = tmp_path / "gcc.log"
+    _gcc_wrapper(tmp_path / "bin", log)
+    cache, cwd = tmp_path / "cache", tmp_path / "cwd"
+    cwd.mkdir()
+    env = dict(os.environ, PATH=f"{tmp_path / 'bin'}{os.pathsep}{os.environ['PATH']}",
+               GANTRYCTL_CACHE=str(cache), GANTRYCTL_COMPILE_LOG=str(tmp_path / "compile.log"),
+               OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    env.pop("GANTRYCTL_NO_COMPILE", None)
+    env.pop("GANTRYCTL_CC", None)
+    outs = []
+    for run in (1, 2):
+        p = subprocess.run([sys.executable, "-c", SIM], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        outs.append(p.stdout.split())
+        assert sorted(os.listdir(cwd)) == [], f"run {run} left files in the working directory"
+        if run == 1:
+            first = log.read_text().splitlines()
+            libs = {f: f.stat().st_mtime_ns for f in (cache / "casadi").iterdir()}
+    # at least the coupling pass and the reduced plant's right-hand side
+    assert sum(".so " in line for line in first) >= 2
+    assert log.read_text().splitlines() == first, "the second process ran the compiler"
+    assert {f: f.stat().st_mtime_ns for f in (cache / "casadi").iterdir()} == libs
+    assert not list((cache / "casadi").glob("*.c"))
+    assert outs[0] == outs[1]  # the same numbers from the cached libraries
+    assert (tmp_path / "compile.log").read_text().count("compiled ") >= 2
+
+
+def _fun(c=2.0, name="f"):
+    x = ca.SX.sym("x", 3)
+    return ca.Function(name, [x], [ca.vertcat(ca.sin(x[0]) * x[1] + c, x[2] ** 2, ca.exp(-x[1]))])
+
+
+def test_key_is_stable_and_distinguishes_functions_and_flags(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    k = compiled.function_key(_fun())
+    assert k == compiled.function_key(_fun())  # another object, the same Function
+    assert k != compiled.function_key(_fun(c=2.0 + 1e-12))  # a constant differs
+    assert k != compiled.function_key(_fun(), ("-O2",))
+    assert k != compiled.function_key(_fun(name="g"))
+    assert os.listdir(tmp_path) == []  # no C generated for a key
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_warm_lookup_generates_no_c_and_runs_no_compiler(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    f = _fun(c=3.25)
+    lib = compiled.library(f).result()
+    assert lib is not None and lib.parent == compiled.cache_dir()
+    compiled._PENDING.clear()  # as in a new process
+
+    def forbidden(*a, **k):
+        raise AssertionError("a warm lookup generated C or ran the compiler")
+
+    monkeypatch.setattr(compiled.ca, "CodeGenerator", forbidden)
+    monkeypatch.setattr(compiled.subprocess, "run", forbidden)
+    n = compiled.compile_count()
+    assert compiled.library(_fun(c=3.25)).result() == lib
+    assert compiled.compile_count() == n
+    assert sorted(os.listdir(tmp_path)) == ["cache"]
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_native_vector_and_native_equal_the_interpreter(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    f = _fun(c=-1.5)
+    v = np.array([0.3, -0.7, 1.1])
+    ref = np.asarray(f(v)).ravel()
+    nv = compiled.native_vector(f)
+    assert isinstance(nv, compiled.NativeVectorFunction) and not nv.ready
+    np.testing.assert_allclose(nv(v), ref, rtol=1e-15)
+    assert nv.ready
+    g = compiled.native(f)
+    assert g is not f
+    np.testing.assert_allclose(np.asarray(g(v)).ravel(), ref, rtol=1e-15)
+    # a second Function reading the first one's input buffer
+    other = compiled.native_vector(_fun(c=4.0))
+    other.share_input(nv)
+    nv.inbuf[:] = v
+    np.testing.assert_allclose(other(nv.inbuf), np.asarray(_fun(c=4.0)(v)).ravel(), rtol=1e-15)
+
+
+def test_no_compiler_or_a_failing_one_falls_back_to_the_interpreter(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    v = np.array([0.1, 0.2, 0.3])
+    monkeypatch.setenv("GANTRYCTL_NO_COMPILE", "1")
+    f = _fun(c=7.0)
+    assert compiled.native(f) is f
+    np.testing.assert_allclose(compiled.native_vector(f)(v), np.asarray(f(v)).ravel())
+    monkeypatch.delenv("GANTRYCTL_NO_COMPILE")
+    monkeypatch.setenv("GANTRYCTL_CC", "false")  # found on PATH, always fails
+    if compiled._compiler() is None:
+        pytest.skip("no 'false' on PATH")
+    g = _fun(c=8.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        nv = compiled.native_vector(g)
+        out = nv(v).copy()
+    np.testing.assert_allclose(out, np.asarray(g(v)).ravel())
+    assert any("compiling" in str(w.message) for w in caught)
+    assert not list(tmp_path.glob("casadi/*.so"))
+
+
+@pytest.mark.skipif(not hasattr(os, "fork") or compiled._compiler() is None, reason="needs fork and a compiler")
+def test_forked_child_gets_its_library_while_the_parent_compiles(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    f = _fun(c=0.125)
+    v = np.array([0.5, 0.25, -0.5])
+    nv = compiled.native_vector(f)  # compiling on the pool now
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        try:
+            ok = np.allclose(nv(v), np.asarray(f(v)).ravel(), rtol=1e-15)
+            os._exit(0 if ok else 3)
+        except BaseException:
+            os._exit(4)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    np.testing.assert_allclose(nv(v), np.asarray(f(v)).ravel(), rtol=1e-15)
+
+
+def test_cache_dir_follows_the_environment(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path / "a"))
+    assert compiled.cache_dir() == tmp_path / "a" / "casadi"
+    monkeypatch.delenv("GANTRYCTL_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compiled.cache_dir() == tmp_path / "xdg" / "gantryctl" / "casadi"
