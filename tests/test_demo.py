@@ -105,7 +105,7 @@ def test_every_figure_is_an_embedded_png_and_also_a_file(demo):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     for n in names:
         assert (d / "figures" / f"{n}.png").stat().st_size > 20_000
-        assert (d / "figures" / f"{n}.svg").read_text(encoding="utf-8").lstrip().startswith("<?xml")
+    assert not list((d / "figures").glob("*.svg"))  # --short: PNG only (gantryctl report writes SVG too)
 
 
 def test_every_table_is_present_and_filled(demo):
@@ -208,7 +208,7 @@ def test_saved_runs_feed_gantryctl_report(demo, tmp_path):
     page.feed((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
     assert len(page.images) == 3 and {"runs", "metrics"} <= set(page.tables)
     assert [r[0] for r in page.tables["runs"][1:]] == ["case1_cable", "case1_frame", "case3_full"]
-    assert (tmp_path / "rep" / "figures" / "time_histories.svg").exists()
+    assert (tmp_path / "rep" / "figures" / "time_histories.svg").read_text(encoding="utf-8").lstrip().startswith("<?xml")
 
 
 def test_report_refuses_an_unwritable_directory_before_any_work(tmp_path):

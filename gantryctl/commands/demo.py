@@ -13,7 +13,8 @@
 Writes ``gantryctl-report/index.html`` (``--out DIR``; self-contained, figures embedded)
 with PNG and SVG figures and the runs as ``results/*.npz`` (for ``gantryctl report``), and
 prints the one-screen summary (``--json``: the summary numbers as JSON, the numbers the
-report shows). Every number comes from a result object; the crane parameters from
+report shows). ``--short`` runs short simulations, the first three benchmark designs on the
+rigid crane only, and writes PNG figures only (no SVG). Every number comes from a result object; the crane parameters from
 ``models/cranes/crane_thesis.toml`` (``load_crane_params``).
 """
 
@@ -41,7 +42,7 @@ def add_arguments(p):
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"report directory (default ./{DEFAULT_OUT}; created if needed)")
     p.add_argument("--short", "--quick", dest="short", action="store_true",
-                   help="short simulations (a few seconds each; for tests and a first look)")
+                   help="short simulations, three benchmark designs on the rigid crane, PNG only (tests, a first look)")
     p.add_argument("--json", action="store_true", help="print the summary numbers as JSON instead of the text")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
 
@@ -287,9 +288,12 @@ def _benchmark(art, short):
     if not all(hasattr(design, n) for n in ("load_benchmark", "run_benchmark", "with_overrides")):
         return {"skipped": "gantryctl.design has no load_benchmark / run_benchmark: the benchmark is left out"}
     bench = design.load_benchmark("benchmark")
+    # every transfer of the benchmark has ended by ~12 s: 15 s runs keep the demo short; the
+    # thesis' 30 s runs are `gantryctl design benchmark`. --short: the first three designs on
+    # the rigid plant only (the flexible runs are the long part)
+    bench = design.with_overrides(bench, {"t_end": 12.0 if short else 15.0})
     if short:
-        bench = design.with_overrides(bench, {"t_end": 12.0})
-    # short: the rigid plant only (the flexible runs are the long part)
+        bench = dataclasses.replace(bench, designs=bench.designs[:3])
     rows = design.run_benchmark(bench, plants=("rigid",) if short else None)
     scn = bench.scenario
     results = {r.label: r.result for r in rows if r.result is not None}
@@ -379,7 +383,7 @@ def build_report(data, art, out_dir):
     """The HTML report of the demo: the tables from ``data``, the figures from ``art``."""
     from .. import report as rp
 
-    rep = rp.HTMLReport(f"gantryctl demo: {data['model']}",
+    rep = rp.HTMLReport(f"gantryctl demo: {data['model']}", svg=not data["short"],
                         subtitle=f"gantryctl {data['gantryctl']}; "
                                  + ("short run (--short)" if data["short"] else "thesis durations")
                                  + "; SI units, x along the top beam, y up, z lateral")
