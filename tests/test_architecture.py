@@ -15,14 +15,14 @@ PKG = Path(__file__).resolve().parent.parent / "gantryctl"
 LAYERS = {
     0: ["gantryctl", "errors", "compiled"],
     1: ["params", "result", "fe", "fe.element", "integrate"],
-    2: ["fe.assemble", "fe.builders", "io", "drives", "analysis"],
-    3: ["loads", "eom", "newmark", "opensees"],
-    4: ["coupled", "reduce"],
+    2: ["fe.assemble", "fe.builders", "drives", "analysis"],
+    3: ["loads", "eom", "newmark", "opensees", "guards"],
+    4: ["io", "coupled", "reduce"],
     5: ["linearize", "cases"],
     6: ["simulators", "simulate", "studies"],
     7: ["controllers", "controllers.base", "controllers.shaping", "controllers.pid", "controllers.fuzzy",
         "controllers.lqr", "controllers.mpc", "controllers.optimal", "controllers.codegen"],
-    8: ["design", "sweep", "report", "guards"],
+    8: ["design", "sweep", "report"],
     9: ["cli", "commands", "commands.*"],
 }
 
