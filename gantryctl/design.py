@@ -44,7 +44,8 @@ except ModuleNotFoundError:  # pragma: no cover
 __all__ = ["Key", "ControllerKind", "KINDS", "SCENARIO_KEYS", "DRIVE_KEYS", "DESIGN_KEYS", "BENCHMARK_KEYS",
            "Scenario", "DesignSpec", "BenchmarkSpec", "Plan", "Row", "designs_dir", "shipped_designs",
            "resolve_design", "load_design", "load_benchmark", "load", "parse_design", "resolve_scenario",
-           "with_overrides", "run_one", "run_design", "run_benchmark", "static_cp", "swing_omega", "rows_table", "metrics_dict", "save_figure", "schema_markdown"]
+           "with_overrides", "run_one", "run_design", "run_benchmark", "static_cp", "swing_omega", "time_optimal_bound",
+           "mpc_controller", "rows_table", "metrics_dict", "save_figure", "schema_markdown"]
 
 _PLANTS = ("rigid", "flexible", "reduced")
 _SENSOR_NAMES = ("x_T", "x_T_dot", "theta", "theta_dot", "phi", "phi_dot", "delta", "delta_dot", "x_T_ddot",
@@ -441,11 +442,107 @@ class _SampledReference:
         return float(np.interp(t, self.t, self.x))
 
 
+def _stretched_crane(scn, crane):
+    """The crane with ``l_p`` replaced by the statically stretched cable length (rigid-cable models
+    of the elastic-cable plant swing at the same ``sqrt(g / l)``)."""
+    if scn.cable == "rigid":
+        return crane
+    return dataclasses.replace(crane, l_p=crane.l_p + crane.m_p * crane.g / crane.k)
+
+
+_BOUNDS = {}
+
+
+def time_optimal_bound(scn, crane, *, a_max=None, theta0=True):
+    """The time-optimal rest-to-rest bound of the scenario's transfer (cached per process).
+
+    The rigid planar crane with the pendulum length ``l_p + m_p g / k`` (``l_p`` for a rigid
+    cable), acceleration input ``|x_T''| <= a_max`` (and ``|x_T'| <= v_max`` if set), from
+    ``x_start`` to ``target``, ending at rest with no swing
+    (:func:`gantryctl.controllers.optimal.time_optimal_plant`).
+
+    Parameters
+    ----------
+    scn : Scenario
+        The scenario (distance, limits, initial swing, cable).
+    crane : CraneParams
+        The crane.
+    a_max : float, optional
+        Acceleration bound [m/s^2]; default the scenario's.
+    theta0 : bool, optional
+        Start from the scenario's initial swing (True) or from rest (False).
+
+    Returns
+    -------
+    TimeOptimalResult
+    """
+    from .controllers.optimal import time_optimal_plant
+    from .reduce import ReducedPlant
+
+    a = float(scn.a_max if a_max is None else a_max)
+    th = math.radians(scn.theta0_deg) if theta0 else 0.0
+    d = scn.target - scn.x_start
+    cr = _stretched_crane(scn, crane)
+    key = (cr, a, scn.v_max, th, scn.x_start, d)
+    res = _BOUNDS.get(key)
+    if res is None:
+        sign = 1.0 if d > 0 else -1.0
+        plant = ReducedPlant(None, cr, planar=True, rigid_cable=True, trolley="acceleration")
+        # a move to the left is the mirror image (x, theta -> -x, -theta) of one to the right
+        res = time_optimal_plant(plant, abs(d), a, s0=scn.x_start if sign > 0 else -scn.x_start,
+                                 v_max=scn.v_max, theta0=sign * th)
+        if sign < 0:
+            res = dataclasses.replace(res, states=-res.states, control=-res.control, acceleration=-res.acceleration)
+        _BOUNDS[key] = res
+    return res
+
+
+def _trajectory(ctx, a_ref):
+    """The time-optimal transfer from the scenario's initial state at ``a_ref`` as a reference."""
+    from .controllers.optimal import ReferenceTrajectory
+
+    scn = ctx.scenario
+    to = time_optimal_bound(scn, ctx.crane, a_max=a_ref)
+    traj = ReferenceTrajectory.from_time_optimal(to, l=_stretched_crane(scn, ctx.crane).l_p, g=ctx.crane.g,
+                                                 t_end=scn.t_end + 1.0)
+    return traj, {"reference": "time-optimal transfer from the initial state", "ref_a_max_ms2": a_ref,
+                  "reference_duration_s": to.T_min, "reference_switch_times_s": to.switch_times.tolist()}
+
+
+class _ShapedReference:
+    """The trolley position of a shaped bang-bang acceleration (the open-loop ZVDD move) as a
+    feedback reference ``r(t)`` [m]: the exact double integral, tabulated every 1 ms."""
+
+    def __init__(self, cmd, x0, l, t_end):
+        from .controllers.optimal import ReferenceTrajectory
+
+        b, v = np.asarray(cmd.breaks, float), np.asarray(cmd.values, float)
+        self.traj = ReferenceTrajectory(np.r_[0.0, b] if b[0] > 0 else b, (np.r_[0.0, v[:-1]] if b[0] > 0
+                                        else v[:-1]), [x0, 0.0, 0.0, 0.0], l, t_end=t_end)
+
+    def __call__(self, t):
+        return float(self.traj.state(t)[0])
+
+
 def _reference(c, ctx, field_path="controller.reference"):
     """The position reference of a feedback design: a step to the target or the trapezoid."""
     scn = ctx.scenario
     if c["reference"] == "step":
         return float(scn.target), {"reference": "step", "target_m": scn.target}
+    if c["reference"] == "zvdd":
+        from .controllers import shaping as sh
+        from .drives import plant_mode
+
+        sys = _linear_plant_for(None, ctx, "acceleration", "rigid", scn.length / 2, 0)
+        shaper = sh.design_from_plant(sys, "swing", "zvdd")
+        d = scn.target - scn.x_start
+        ref = sh.bang_bang(abs(d), scn.a_max, scn.v_max)
+        if d < 0:
+            ref = sh.PiecewiseConstant(ref.breaks, -ref.values, rest=ref.rest)
+        cmd = shaper.shape(ref)
+        return _ShapedReference(cmd, scn.x_start, _stretched_crane(scn, ctx.crane).l_p, scn.t_end + 1.0), {
+            "reference": "ZVDD-shaped bang-bang position (open-loop zvdd move)", "shaper_frequency_hz":
+            shaper.frequency, "shaper_times_s": shaper.times.tolist()}
     from .controllers.pid import transfer_reference
 
     tr = transfer_reference(ctx.crane, x0=scn.x_start, distance=scn.distance, v_max=c["ref_v_max"])
@@ -454,10 +551,11 @@ def _reference(c, ctx, field_path="controller.reference"):
 
 
 _REF_KEYS = {
-    "reference": Key("str", None, choices=("step", "trapezoid"),
-                     doc="position reference: a step to the target, or a trapezoid from x_start with ramps of "
-                         "one swing period (pid.transfer_reference); default: step for basis = thesis, "
-                         "trapezoid for tuned"),
+    "reference": Key("str", None, choices=("step", "trapezoid", "zvdd"),
+                     doc="position reference: a step to the target, a trapezoid from x_start with ramps of "
+                         "one swing period (pid.transfer_reference), or the position of the ZVDD-shaped "
+                         "bang-bang (the open-loop shaper move, ZVDD at the rigid plant's swing pole); default: "
+                         "step for basis = thesis, trapezoid for tuned"),
     "ref_v_max": Key("number", 2.0, "m/s", 0.0, 20.0, lo_open=True, doc="reference = trapezoid: coasting speed"),
 }
 
@@ -543,45 +641,76 @@ _LQG_KEYS = {
     "q_x_dot": Key("number", 4.0, "s^2/m^2", 0.0, None, doc="weight on x_T_dot"),
     "q_theta_dot": Key("number", 25.0, "s^2/rad^2", 0.0, None, doc="weight on theta_dot"),
     "q_integral": Key("number", 100.0, "1/(m s)^2", 0.0, None, doc="weight on the position integral"),
-    "r": Key("number", 1.6e-5, "1/N^2", 0.0, None, lo_open=True, doc="input weight (1/250^2)"),
+    "r": Key("number", None, "1/N^2 or s^4/m^2", 0.0, None, lo_open=True,
+             doc="input weight; default 1/250^2 1/N^2 (force drive), 1 s^4/m^2 (acceleration drive)"),
     "estimator": Key("str", "kalman", choices=("kalman",), doc="state estimate (LQG, steady-state Kalman filter)"),
     "measurement_noise": Key("table", {}, "sensor unit",
                              doc="assumed sensor standard deviations of the filter (default 1 mm, 1 mrad)"),
-    "input_noise": Key("number", 10.0, "N", 0.0, None, lo_open=True, doc="assumed input disturbance of the filter"),
-    "u_max": Key("number", None, "N", 0.0, None, lo_open=True, doc="controller output limit (default drive f_max)"),
-    **_REF_KEYS,
+    "input_noise": Key("number", None, "N or m/s^2", 0.0, None, lo_open=True,
+                       doc="assumed input disturbance of the filter; default 10 N (force), 0.05 m/s^2 (acceleration)"),
+    "u_max": Key("number", None, "N or m/s^2", 0.0, None, lo_open=True,
+                 doc="controller output limit (default the drive's f_max or a_max)"),
+    "reference": Key("str", None, choices=("step", "trapezoid", "time_optimal"),
+                     doc="step, trapezoid (pid.transfer_reference) or time_optimal: the time-optimal transfer "
+                         "from the initial state at ref_a_max, tracked in all four crane states with its "
+                         "acceleration as feedforward (acceleration drive); default trapezoid"),
+    "ref_v_max": _REF_KEYS["ref_v_max"],
+    "ref_a_max": Key("number", 0.9, "m/s^2", 0.0, None, lo_open=True,
+                     doc="reference = time_optimal: acceleration bound of the reference (below the drive's a_max: "
+                         "the rest is the feedback's authority)"),
 }
 
 
-def _build_lqg(spec, ctx):
+def _lqg_design(spec, ctx):
+    """The scheduled LQR of an lqr design (cached per design): design model, family, gains."""
     from .controllers import lqr
     from .linearize import plant_family
 
     c = spec.controller
     scn = ctx.scenario
-    if spec.drive.input_name != "f_x":
-        raise GantryError("the LQG design model takes the drive force", field="drive.kind", value=spec.drive.kind,
-                          expected="'force'").with_source(spec.source)
+    design = ctx.cache.get("lqr")
+    if design is None:
+        accel = spec.drive.input_name == "a_x"
+        modes = [int(m) for m in c["modes"]]
+        dp = lqr.design_plant(ctx.frame, _stretched_crane(scn, ctx.crane), modes, n_candidates=c["n_candidates"],
+                              rayleigh_zeta=c["rayleigh_zeta"], trolley="acceleration" if accel else "force")
+        fam = plant_family(dp, np.linspace(0.0, scn.length, c["grid_points"]))
+        q = {"x_T": c["q_x"], "theta": c["q_theta"], "x_T_dot": c["q_x_dot"], "theta_dot": c["q_theta_dot"]}
+        r = c["r"] if c["r"] is not None else (1.0 if accel else 1.6e-5)
+        design = ctx.cache["lqr"] = lqr.ScheduledLQR(fam, sample_time=scn.sample_time, q=q, r=r,
+                                                     q_integral=c["q_integral"], travel=(0.0, scn.length))
+    return design
+
+
+def _build_lqg(spec, ctx):
+    from .controllers import lqr
+
+    c = spec.controller
+    scn = ctx.scenario
+    inp = spec.drive.input_name
     sensors = tuple(s for s in scn.sensors if s in ("x_T", "theta", "cp_x"))
     if "x_T" not in sensors:
         raise GantryError("the LQG needs x_T among the sensors", field="scenario.sensors", value=list(scn.sensors),
                           expected="x_T, theta [, cp_x]").with_source(spec.source)
-    design = ctx.cache.get("lqr")
-    if design is None:
-        modes = [int(m) for m in c["modes"]]
-        dp = lqr.design_plant(ctx.frame, ctx.crane, modes, n_candidates=c["n_candidates"],
-                              rayleigh_zeta=c["rayleigh_zeta"])
-        fam = plant_family(dp, np.linspace(0.0, scn.length, c["grid_points"]))
-        q = {"x_T": c["q_x"], "theta": c["q_theta"], "x_T_dot": c["q_x_dot"], "theta_dot": c["q_theta_dot"]}
-        design = ctx.cache["lqr"] = lqr.ScheduledLQR(fam, sample_time=scn.sample_time, q=q, r=c["r"],
-                                                     q_integral=c["q_integral"], travel=(0.0, scn.length))
-    ref, rinfo = _reference(dict(c, reference=c["reference"] or "trapezoid"), ctx)
-    u_max = c["u_max"] if c["u_max"] is not None else (spec.drive.f_max if math.isfinite(spec.drive.f_max) else None)
+    if c["reference"] == "time_optimal" and inp != "a_x":
+        raise GantryError("a time-optimal reference needs an acceleration drive", field="drive.kind",
+                          value=spec.drive.kind, expected="'acceleration'").with_source(spec.source)
+    design = _lqg_design(spec, ctx)
+    traj = None
+    if c["reference"] == "time_optimal":
+        traj, rinfo = _trajectory(ctx, min(c["ref_a_max"], spec.drive.a_max))
+        ref = 0.0
+    else:
+        ref, rinfo = _reference(dict(c, reference=c["reference"] or "trapezoid"), ctx)
+    lim = spec.drive.f_max if inp == "f_x" else spec.drive.a_max
+    u_max = c["u_max"] if c["u_max"] is not None else (lim if math.isfinite(lim) else None)
     noise = [c["measurement_noise"].get(s, {"x_T": 1e-3, "theta": 1e-3}.get(s, 1e-5)) for s in sensors]
-    ctl = lqr.LQGController(design, sensors=sensors, measurement_noise=noise, input_noise=c["input_noise"],
-                            reference=ref, u_max=u_max)
+    ctl = lqr.LQGController(design, sensors=sensors, measurement_noise=noise,
+                            input_noise=c["input_noise"] if c["input_noise"] is not None else (10.0 if inp == "f_x"
+                                                                                                else 0.05),
+                            reference=ref, u_max=u_max, trajectory=traj)
     info = {"modes": [int(m) for m in c["modes"]], "grid_points": c["grid_points"], "sensors": list(sensors),
-            "gain_mid_span": design.gain(scn.length / 2).tolist(), "u_max_N": u_max, **rinfo}
+            "input": inp, "gain_mid_span": design.gain(scn.length / 2).tolist(), "u_max": u_max, **rinfo}
     return Plan(controller=_Sensors(ctl, sensors), info=info)
 
 
@@ -610,7 +739,8 @@ _FUZZY_KEYS = {
     "antisway_gains": Key("numbers", (0.9, 0.07, 300.0), "1/rad, s/rad, input unit", 0.0, size=3,
                           doc="(G1, G2, G3) of the anti-sway FLC (the thesis gives one set)"),
     "u_max": Key("number", None, "input unit", 0.0, None, lo_open=True,
-                 doc="saturation of the summed command; default the drive's f_max (force) or a_max"),
+                 doc="saturation of the summed command; default the drive's f_max (force), a_max "
+                     "(acceleration) or v_max (velocity)"),
     "table_points": Key("int", 201, "-", 3, 2001, doc="lookup-table nodes per input (odd)"),
 }
 
@@ -645,7 +775,7 @@ def _build_fuzzy(spec, ctx):
                           expected="an odd integer").with_source(spec.source)
     u_max = c["u_max"]
     if u_max is None:
-        lim = spec.drive.f_max if inp == "f_x" else spec.drive.a_max
+        lim = {"f_x": spec.drive.f_max, "a_x": spec.drive.a_max, "v_x": spec.drive.v_max}[inp]
         u_max = lim if math.isfinite(lim) else None
     for k in ("position_gains", "antisway_gains"):
         if min(c[k]) <= 0:
@@ -663,15 +793,123 @@ def _build_fuzzy(spec, ctx):
     return Plan(controller=_Quiet(ctl, fuzzy.FuzzyInputClipped), info=info)
 
 
+# -- MPC -----------------------------------------------------------------------------------
+_MPC_KEYS = {
+    "horizon": Key("number", 2.0, "s", 0.0, 60.0, lo_open=True, doc="prediction horizon"),
+    "q": Key("numbers", (1e4, 1e4, 10.0, 10.0), "1/m^2, 1/rad^2, s^2/m^2, s^2/rad^2", 0.0, size=4,
+             doc="state weights on (x_T, theta, x_T_dot, theta_dot)"),
+    "r": Key("number", 1.0, "s^4/m^2", 0.0, None, lo_open=True, doc="input weight"),
+    "reference": Key("str", "time_optimal", choices=("time_optimal", "target"),
+                     doc="time_optimal: track the time-optimal transfer from the initial state at ref_a_max "
+                         "(with its acceleration as feedforward); target: regulate to the target"),
+    "ref_a_max": Key("number", 0.9, "m/s^2", 0.0, None, lo_open=True,
+                     doc="reference = time_optimal: acceleration bound of the reference"),
+    "solver": Key("str", "daqp", choices=("daqp", "ipqp", "qpoases", "osqp", "highs"), doc="QP solver (CasADi)"),
+    "design_position": Key("number", None, "m", 0.0, None,
+                           doc="trolley position of the linearisation; default mid-span (the rigid-frame model does "
+                               "not depend on it)"),
+}
+
+
+class _Timed:
+    """A controller that keeps the solver time of each call (``solve_times`` [s])."""
+
+    def __init__(self, ctl):
+        self.ctl = ctl
+        self.inputs, self.sensors, self.sample_time = ctl.inputs, ctl.sensors, ctl.sample_time
+        self.solve_times = []
+
+    def reset(self):
+        self.ctl.reset()
+        self.solve_times = []
+
+    def __call__(self, t, y):
+        u = self.ctl(t, y)
+        self.solve_times.append(self.ctl.last_solution.solve_time)
+        return u
+
+
+def mpc_controller(spec, ctx):
+    """The linear MPC of an mpc design: the rigid planar crane (pendulum length ``l_p + m_p g / k``,
+    acceleration input) linearised at ``design_position``, ZOH at the scenario's sample time,
+    ``|a_x| <= a_max``, tracking the time-optimal reference (or regulating to the target).
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        An mpc design.
+    ctx : object
+        The run context (scenario, crane).
+
+    Returns
+    -------
+    LinearMPC
+    """
+    from .controllers.mpc import LinearMPC
+    from .linearize import linearize
+    from .reduce import ReducedPlant
+
+    c = spec.controller
+    scn = ctx.scenario
+    s = scn.length / 2 if c["design_position"] is None else c["design_position"]
+    if not 0.0 <= s <= scn.length:
+        raise GantryError("design position off the top beam", field="controller.design_position", value=s,
+                          expected=f"0 ... {scn.length:g} m").with_source(spec.source)
+    plant = ReducedPlant(None, _stretched_crane(scn, ctx.crane), planar=True, rigid_cable=True, trolley="acceleration")
+    sys = linearize(plant, s)
+    traj, rinfo = (None, {"reference": "target", "target_m": scn.target})
+    if c["reference"] == "time_optimal":
+        traj, rinfo = _trajectory(ctx, min(c["ref_a_max"], spec.drive.a_max))
+    u_max = spec.drive.a_max if math.isfinite(spec.drive.a_max) else None
+    ctl = LinearMPC(sys, scn.sample_time, c["horizon"], target=scn.target, Q=np.array(c["q"]), R=[c["r"]],
+                    u_max=u_max, v_max=scn.v_max, x_op=np.zeros(4), solver=c["solver"], trajectory=traj)
+    return ctl, rinfo
+
+
+def _build_mpc(spec, ctx):
+    ctl, rinfo = mpc_controller(spec, ctx)
+    info = {"model": "rigid planar crane, l = l_p + m_p g / k, acceleration input", "states": list(ctl.state_names),
+            "horizon_steps": ctl.horizon_steps, "sample_time_s": ctl.sample_time, "q": list(spec.controller["q"]),
+            "r": spec.controller["r"], "u_max": None if ctl.u_max is None else float(ctl.u_max[0]),
+            "solver": ctl.solver_name, **rinfo}
+    return Plan(controller=_Timed(ctl), info=info)
+
+
+# -- the time-optimal open loop -----------------------------------------------------------------
+_TO_KEYS = {
+    "initial_swing": Key("bool", True, doc="start the optimal transfer from the scenario's initial swing "
+                                           "(false: from rest)"),
+}
+
+
+def _build_time_optimal(spec, ctx):
+    from .controllers import shaping as sh
+
+    scn = ctx.scenario
+    to = time_optimal_bound(scn, ctx.crane, theta0=spec.controller["initial_swing"])
+    keep = np.r_[True, np.diff(to.acceleration) != 0.0]
+    b = np.r_[to.time[:-1][keep], to.time[-1]]
+    v = np.r_[to.acceleration[keep], 0.0]
+    info = {"time_optimal": {"T_min_s": to.T_min, "T_uniform_s": to.T_uniform, "switch_times_s":
+                             to.switch_times.tolist(), "refined": to.refined, "model": to.model,
+                             "distance_m": to.distance, "a_max_ms2": to.a_max,
+                             "pendulum_length_m": _stretched_crane(scn, ctx.crane).l_p,
+                             "theta0_deg": scn.theta0_deg if spec.controller["initial_swing"] else 0.0}}
+    return Plan(inputs=sh.PiecewiseConstant(b, v), info=info)
+
+
 #: Controller kinds by ``[design] kind``.
 KINDS = {
     "shaper": ControllerKind("shaper", "gantryctl.controllers.shaping", _SHAPER_KEYS, ("acceleration",),
                              _build_shaper),
     "pid": ControllerKind("pid", "gantryctl.controllers.pid", _PID_KEYS, ("acceleration", "velocity", "force"),
                           _build_pid),
-    "fuzzy": ControllerKind("fuzzy", "gantryctl.controllers.fuzzy", _FUZZY_KEYS, ("force", "acceleration"),
-                            _build_fuzzy),
-    "lqr": ControllerKind("lqr", "gantryctl.controllers.lqr", _LQG_KEYS, ("force",), _build_lqg),
+    "fuzzy": ControllerKind("fuzzy", "gantryctl.controllers.fuzzy", _FUZZY_KEYS,
+                            ("force", "acceleration", "velocity"), _build_fuzzy),
+    "lqr": ControllerKind("lqr", "gantryctl.controllers.lqr", _LQG_KEYS, ("force", "acceleration"), _build_lqg),
+    "mpc": ControllerKind("mpc", "gantryctl.controllers.mpc", _MPC_KEYS, ("acceleration",), _build_mpc),
+    "time_optimal": ControllerKind("time_optimal", "gantryctl.controllers.optimal", _TO_KEYS, ("acceleration",),
+                                   _build_time_optimal),
 }
 _VALIDATORS = {"shaper": _validate_shaper, "pid": _validate_pid}
 
@@ -1126,6 +1364,13 @@ class Row:
         Why it failed ("" otherwise).
     info : dict
         Design description (:attr:`Plan.info`) and the scenario.
+    extra : dict, optional
+        Benchmark figures beyond the transfer metrics: ``time_optimal_s`` (the bound of
+        :func:`time_optimal_bound` from the initial state), ``time_optimal_rest_s`` (from
+        rest), ``ratio`` (``transfer_time_s / time_optimal_s``), ``transfer_time_005_s``
+        (arrival with a 0.05 deg swing band), ``final_swing_deg`` (largest swing
+        amplitude over the last 5 s), ``peak_abs_u`` (largest command), ``solve_ms_median``
+        (MPC: median QP time per step [ms]).
     """
 
     design: str
@@ -1138,6 +1383,7 @@ class Row:
     failed: bool
     message: str
     info: dict
+    extra: dict = dataclasses.field(default_factory=dict)
 
     @property
     def label(self):
@@ -1288,7 +1534,34 @@ def run_one(spec, plant, *, cache=None):
                          theta_dot=res["theta_dot"], x_T_dot=res["x_T_dot"], x_T_ddot=res["x_T_ddot"],
                          force=res["f_drive"], u=u, cp=cp, cp_static=cp_st, omega=swing_omega(scn, crane),
                          pos_tol=scn.pos_tol, swing_tol_deg=scn.swing_tol_deg)
-    return Row(spec.name, spec.kind, spec.basis, plant, m, res, _time.perf_counter() - t0, failed, msg, info)
+    extra = _extra(scn, crane, res, m, u, plan)
+    return Row(spec.name, spec.kind, spec.basis, plant, m, res, _time.perf_counter() - t0, failed, msg, info, extra)
+
+
+def _extra(scn, crane, res, m, u, plan):
+    from .analysis import transfer_metrics
+
+    out = {}
+    try:
+        out["time_optimal_s"] = time_optimal_bound(scn, crane).T_min
+        out["time_optimal_rest_s"] = time_optimal_bound(scn, crane, theta0=False).T_min
+    except GantryError:  # pragma: no cover - a bound IPOPT cannot find leaves the ratio out
+        out["time_optimal_s"] = out["time_optimal_rest_s"] = float("nan")
+    tt = m.transfer_time_s
+    out["ratio"] = tt / out["time_optimal_s"] if m.arrived and math.isfinite(tt) else float("nan")
+    m5 = transfer_metrics(res.time, res["x_T"], res["theta"], target=scn.target, x_start=scn.x_start,
+                          theta_dot=res["theta_dot"], omega=swing_omega(scn, crane), pos_tol=scn.pos_tol,
+                          swing_tol_deg=min(0.05, scn.swing_tol_deg))
+    out["transfer_time_005_s"] = m5.transfer_time_s if m5.arrived else float("nan")
+    w = swing_omega(scn, crane)
+    last = res.time >= res.time[-1] - 5.0
+    out["final_swing_deg"] = float(np.degrees(np.max(np.hypot(res["theta"][last], res["theta_dot"][last] / w))))
+    out["peak_abs_u"] = float(np.max(np.abs(u)))
+    st = getattr(plan.controller, "solve_times", None)
+    if st:
+        out["solve_ms_median"] = 1e3 * float(np.median(st))
+        out["solve_ms_max"] = 1e3 * float(np.max(st))
+    return out
 
 
 def _run_design_task(spec, plants):
@@ -1360,9 +1633,12 @@ def run_benchmark(bench, *, workers=None, plants=None):
 # ----------------------------------------------------------------------------------------
 _COLUMNS = (
     ("transfer_time_s", "T_tr [s]"),
+    ("ratio", "T_tr / T_opt"),
+    ("transfer_time_005_s", "T_tr(0.05 deg) [s]"),
     ("position_time_s", "T_pos [s]"),
     ("peak_swing_deg", "peak swing [deg]"),
     ("residual_swing_deg", "residual swing [deg]"),
+    ("final_swing_deg", "final swing [deg]"),
     ("overshoot_m", "overshoot [m]"),
     ("final_position_error_m", "final error [m]"),
     ("peak_accel_ms2", "peak abs x'' [m/s^2]"),
@@ -1380,7 +1656,9 @@ def _fmt(v, key):
         return f"{1e3 * v:.4f}"
     if key in ("overshoot_m", "final_position_error_m"):
         return f"{v:.2e}" if v != 0 and abs(v) < 1e-3 else f"{v:.4f}"
-    if key == "residual_swing_deg":
+    if key == "ratio":
+        return f"{v:.3f}"
+    if key in ("residual_swing_deg", "final_swing_deg"):
         return f"{v:.3g}" if abs(v) < 0.01 else f"{v:.3f}"
     return f"{v:.4g}"
 
@@ -1399,7 +1677,9 @@ def metrics_dict(row):
     """
     return {"design": row.design, "kind": row.kind, "basis": row.basis, "plant": row.plant, "failed": row.failed,
             "message": row.message, "seconds": row.seconds,
-            "metrics": row.metrics.to_dict() if row.metrics is not None else None, "controller": row.info["design"]}
+            "metrics": row.metrics.to_dict() if row.metrics is not None else None, "controller": row.info["design"],
+            "benchmark": {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                          for k, v in row.extra.items()}}
 
 
 def rows_table(rows, markdown=False):
@@ -1419,7 +1699,8 @@ def rows_table(rows, markdown=False):
     head = ["design", "basis", "plant", "status"] + [c[1] for c in _COLUMNS]
     body = []
     for r in rows:
-        d = r.metrics.to_dict() if r.metrics is not None else {}
+        d = dict(r.metrics.to_dict()) if r.metrics is not None else {}
+        d.update({k: v for k, v in r.extra.items() if k in ("ratio", "transfer_time_005_s", "final_swing_deg")})
         status = "FAILED" if r.failed else ("arrived" if d.get("arrived") else "not arrived")
         body.append([r.design, r.basis, r.plant, status] + [_fmt(d.get(k), k) for k, _ in _COLUMNS])
     if markdown:

@@ -7,6 +7,7 @@ with the shaper's Singer-Seering residual V (an independent reference: no simula
 the schemas (every key documented in docs/designs.md); error messages naming the field.
 """
 
+import dataclasses
 import json
 import math
 import re
@@ -98,10 +99,109 @@ def test_the_initial_swing_stays_under_open_loop_shaping():
     assert row.metrics.residual_swing_deg == pytest.approx(5.0, rel=0.01)
 
 
-def test_tuned_pid_reaches_the_target_within_the_drive_limits_on_the_flexible_plant():
+TUNED = ("zvdd_pid_tuned", "pid_tuned", "fuzzy_corrected", "lqr_lqg", "mpc_linear")
+
+
+@pytest.fixture(scope="module")
+def tuned_flexible_rows():
+    """Every tuned closed loop (and the open-loop plant ZVDD and time-optimal transfer) once on
+    the full nonlinear FE crane, two worker processes."""
+    bench = dz.load("benchmark")
+    keep = TUNED + ("zvdd_tuned", "time_optimal")
+    bench = dataclasses.replace(bench, designs=tuple(d for d in bench.designs if d.name in keep))
+    rows = dz.run_benchmark(bench, workers=2, plants=["flexible"])
+    return {r.design: r for r in rows}
+
+
+@pytest.mark.parametrize("name", TUNED)
+def test_every_tuned_closed_loop_arrives_within_the_drive_limit_on_the_flexible_plant(tuned_flexible_rows, name):
+    """Issue 9: full nonlinear FE crane, 5 deg initial swing, 11 m. Each tuned feedback design
+    keeps |x_T''| <= 1 m/s^2 (to 1e-9: acceleration / velocity drives clip at a_max), arrives
+    (x_T within 1 cm and swing amplitude below 0.1 deg from then on, inside the 30 s run),
+    overshoots less than 1 cm, and its command stays within its own limit."""
+    row = tuned_flexible_rows[name]
+    res, m = row.result, row.metrics
+    assert row.basis == "tuned" and row.plant == "flexible"
+    assert not row.failed and not res.truncated
+    assert np.max(np.abs(res["x_T_ddot"])) <= 1.0 + 1e-9
+    assert m.arrived and m.transfer_time_s < 30.0
+    after = res.time >= m.transfer_time_s
+    assert np.max(np.abs(res["x_T"][after] - 11.5)) < 0.01
+    assert np.degrees(np.max(np.abs(res["theta"][after]))) < 0.1
+    assert m.overshoot_m < 0.01
+    lim = 3.0 if row.info["drive"]["kind"] == "velocity" else 1.0  # v_x [m/s] (u_max) or a_x [m/s^2]
+    assert row.extra["peak_abs_u"] <= lim + 1e-9
+
+
+def test_best_of_lqr_and_mpc_is_within_ten_percent_of_the_time_optimal_bound(tuned_flexible_rows):
+    """Issue 12: on the flexible nonlinear benchmark the better of LQG and MPC settles (1 cm,
+    and the stricter 0.05 deg swing band) within 1.1 T_opt, T_opt the time-optimal bound from
+    the benchmark's initial state (6.758 s: rigid pendulum l_p + m_p g / k, |a| <= 1,
+    theta0 = 5 deg; independent of the runs), and its swing over the last 5 s is below
+    0.05 deg. Observed: both 1.045 (7.06 s)."""
+    rows = [tuned_flexible_rows[n] for n in ("lqr_lqg", "mpc_linear")]
+    t_opt = rows[0].extra["time_optimal_s"]
+    assert t_opt == pytest.approx(6.7577, abs=2e-3)
+    best = min(rows, key=lambda r: r.extra["transfer_time_005_s"])
+    assert best.extra["transfer_time_005_s"] <= 1.1 * t_opt
+    assert best.extra["ratio"] <= 1.1
+    assert best.extra["final_swing_deg"] < 0.05
+    for r in rows:  # both, not only the best, are within 10 % here
+        assert r.extra["ratio"] <= 1.1
+
+
+def test_mpc_median_solve_time_is_below_5_ms(tuned_flexible_rows):
+    """Issue 12: the QP time per step of the MPC in the flexible benchmark run (median)."""
+    assert tuned_flexible_rows["mpc_linear"].extra["solve_ms_median"] < 5.0
+
+
+def test_open_loop_zvdd_leaves_the_initial_swing_on_the_flexible_plant(tuned_flexible_rows):
+    """The plant ZVDD cancels its own excitation (closed form 8e-11 deg); the free swing of the
+    5 deg initial condition superposes linearly, so the swing after the command is the initial
+    amplitude: sqrt(theta0^2 + (theta_dot0 / w)^2) = 5 deg at rest, to 1 % (nonlinear pendulum,
+    elastic cable, flexible frame)."""
+    row = tuned_flexible_rows["zvdd_tuned"]
+    res = row.result
+    w = dz.swing_omega(dz.load("zvdd_tuned").scenario, dz._frame_and_crane(dz.load("zvdd_tuned").scenario.values)[1])
+    after = res.time > res.info["switch_times"][-1]
+    amp = np.degrees(np.max(np.hypot(res["theta"][after], res["theta_dot"][after] / w)))
+    assert amp == pytest.approx(5.0, rel=0.01)
+    assert row.extra["final_swing_deg"] == pytest.approx(5.0, rel=0.01)
+    assert not row.metrics.arrived
+
+
+def test_time_optimal_open_loop_on_the_flexible_plant_needs_feedback_to_arrive(tuned_flexible_rows):
+    """The bang-bang of the bound itself, open loop on the FE crane: the trolley ends exactly at
+    the target (a prescribed acceleration, to 1e-9 m) before T_opt with no overshoot, but the
+    elastic cable and the frame, absent from its rigid-pendulum model, leave a swing of about
+    0.1 deg (observed 0.113 deg over the last 5 s): it does not arrive within the 0.1 deg band.
+    That is why LQG and MPC track it with feedback (and from 0.9 m/s^2)."""
+    row = tuned_flexible_rows["time_optimal"]
+    m = row.metrics
+    assert abs(row.result["x_T"][-1] - 11.5) < 1e-9 and m.overshoot_m < 1e-9
+    assert m.position_time_s < row.extra["time_optimal_s"]
+    assert 0.05 < row.extra["final_swing_deg"] < 0.2
+    assert not m.arrived
+
+
+def test_time_optimal_thesis_design_reports_the_bound(capsys):
+    """designs/time_optimal_thesis.toml: the thesis' 12 m rigid transfer from rest; the JSON
+    output carries the bound under controller.time_optimal (6.9945 s; the analytic bang-bang
+    of the linear pendulum gives 6.9945 s as well, test_optimal.py)."""
+    rc = main(["design", "time_optimal_thesis", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    (run,) = out["runs"]
+    to = run["controller"]["time_optimal"]
+    assert to["T_min_s"] == pytest.approx(6.9945, abs=5e-4)
+    assert to["distance_m"] == 12.0 and to["pendulum_length_m"] == 1.0
+    assert run["benchmark"]["ratio"] == pytest.approx(1.0, abs=2e-3)
+
+
+def test_tuned_pid_reaches_the_target_within_the_drive_limits_on_the_flexible_plant(tuned_flexible_rows):
     """pid_tuned (acceleration command, |a_x| <= 1 m/s^2) on the full nonlinear FE crane with
     the 5 deg initial swing: arrives (1 cm, 0.1 deg), overshoot < 1 mm, |x_T''| <= 1 m/s^2."""
-    row = dz.run_design(dz.load("pid_tuned"), ["flexible"])[0]
+    row = tuned_flexible_rows["pid_tuned"]
     m = row.metrics
     assert not row.failed and m.arrived
     assert m.overshoot_m < 1e-3

@@ -165,3 +165,73 @@ def test_bad_input(design, crane, frame):
     assert pbh_uncontrollable(np.diag([1.2, 0.5]), np.array([[1.0], [0.0]])) == []
     bad = pbh_uncontrollable(np.diag([0.5, 1.2]), np.array([[1.0], [0.0]]))
     assert len(bad) == 1 and abs(bad[0][0] - 1.2) < 1e-12 and abs(abs(bad[0][1][1]) - 1) < 1e-12
+
+
+@pytest.fixture(scope="module")
+def accel_lqg():
+    """The LQG of designs/lqr_lqg.toml (acceleration input, sensors x_T, theta, cp_x,
+    time-optimal reference), built by the design runner."""
+    from gantryctl import design as dz
+
+    spec = dz.load("lqr_lqg")
+    frame, crane = dz._frame_and_crane(spec.scenario.values)
+    ctx = dz._Context("reduced", spec.scenario, crane, frame, None, {})
+    return spec, frame, crane, dz._build_lqg(spec, ctx).controller.ctl
+
+
+def test_acceleration_lqg_stable_along_the_travel_on_a_12_mode_plant(accel_lqg):
+    """Issue 12, linear check: the scheduled LQR on its 13-point grid and 49 positions between,
+    and the LQG output-feedback loop (interpolated gains and filter) on the 12-mode plant at 24
+    positions between the grid points: every spectral radius < 1 (observed worst 0.99817,
+    the 0.5 % damped frame modes, exp(-zeta w Ts))."""
+    from gantryctl import design as dz
+
+    spec, frame, crane, lqg = accel_lqg
+    rep = lqg.lqr.check_stability(lqg.lqr.family, np.linspace(0.0, 12.0, 49))
+    assert rep.stable and rep.on_grid.sum() == 13
+    fine = np.linspace(0.25, 11.75, 24)
+    chk = design_plant(frame, dz._stretched_crane(spec.scenario, crane), list(range(12)), n_candidates=12,
+                       trolley="acceleration")
+    rep = lqg.check_stability(plant_family(chk, fine), fine)
+    assert rep.stable and rep.worst[1] < 0.9999
+
+
+def test_observer_frame_estimate_converges_in_the_nonlinear_run(accel_lqg):
+    """Issue 12: the LQG's frame-coordinate estimate against the true modal coordinates of the
+    nonlinear reduced crane on the same modes (12-mode basis, elastic cable, trolley on the
+    time-optimal transfer from the 5 deg swing). Modes 0, 2, 6 of the basis are the design
+    model's eta_1..3. After 5 s the estimate error is below 10 % of each coordinate's peak
+    (observed 3.3 %, 7.6 %, 4.3 %; the static part of eta_3 differs by 3 % between the
+    3-mode and the 12-mode crane coupling)."""
+    import math
+
+    from gantryctl.params import Drive, Initial
+    from gantryctl.simulators import ReducedCrane
+
+    spec, frame, crane, lqg = accel_lqg
+    pl = ReducedPlant(modal_basis(frame, 12, rayleigh_zeta=0.005), crane, planar=True, rigid_cable=False,
+                      trolley="acceleration")
+    sim = ReducedCrane(pl, 0.005, drive=Drive("acceleration", a_max=1.0))
+    est = []
+
+    class Rec:
+        sensors, sample_time, inputs = lqg.sensors, lqg.sample_time, lqg.inputs
+
+        def reset(self):
+            lqg.reset()
+            est.clear()
+
+        def __call__(self, t, y):
+            u = lqg(t, y)
+            est.append((t, lqg.estimate.copy()))
+            return u
+
+    res = sim.run(Initial(x_T=0.5, theta=math.radians(5.0), frame="static"), 10.0, controller=Rec(),
+                  sample_time=0.01, sensors=lqg.sensors)
+    T = np.array([e[0] for e in est])
+    E = np.array([e[1] for e in est])
+    for k, mode in enumerate((0, 2, 6)):
+        true = np.interp(T, res.time, res[f"eta_{mode + 1}"])
+        err = np.abs(E[:, lqg.state_names.index(f"eta_{k + 1}")] - true)
+        assert np.max(err[T >= 5.0]) < 0.1 * np.max(np.abs(true)), mode
+    assert abs(res["x_T"][-1] - 11.5) < 0.01

@@ -103,3 +103,67 @@ def test_bad_input_raises():
         time_optimal_rigid(1.0, 0.0)
     with pytest.raises(GantryError):
         time_optimal_rigid(1.0, 1.0, n_intervals=2)
+
+
+def _chapter6_pendulum(l):
+    import dataclasses
+
+    from gantryctl.linearize import load_crane_params
+    from gantryctl.reduce import ReducedPlant
+
+    crane = dataclasses.replace(load_crane_params(variant="chapter6"), l_p=l)
+    return ReducedPlant(None, crane, planar=True, rigid_cable=True, trolley="acceleration")
+
+
+@pytest.mark.parametrize("theta0_deg", [5.0, -5.0])
+def test_bound_from_an_initial_swing_ends_at_rest(theta0_deg):
+    """The chapter 6 benchmark's bound (11 m from 0.5 m, |a| <= 1, the statically stretched
+    pendulum l = 1.00785 m) from a 5 deg swing at rest. Re-integrated by scipy on the
+    nonlinear pendulum from (0.5, theta0, 0, 0): the trolley ends at 11.5 m at rest and the
+    swing amplitude is below 1e-4 rad. Still bang-bang with three switches; the bound differs
+    from the rest-to-rest one by less than a tenth of a swing period (observed 6.7577 s for
+    +5 deg, 6.7277 s for -5 deg, 6.7372 s from rest)."""
+    l = 1.0 + 200 * 9.81 / 2.5e5
+    plant = _chapter6_pendulum(l)
+    th0 = math.radians(theta0_deg)
+    res = time_optimal_plant(plant, 11.0, 1.0, s0=0.5, theta0=th0)
+    rest = time_optimal_plant(plant, 11.0, 1.0, s0=0.5)
+    w = math.sqrt(G / l)
+    rhs = lambda y, a: [y[2], y[3], a, -(G * math.sin(y[1]) + a * math.cos(y[1])) / l]  # noqa: E731
+    x = _simulate(res.time, res.control, rhs, x0=(0.5, th0, 0.0, 0.0))
+    assert abs(x[0] - 11.5) < 1e-4 and abs(x[2]) < 1e-4
+    assert math.hypot(x[1], x[3] / w) < 1e-4
+    assert res.refined and len(res.switch_times) == 3
+    assert np.max(np.abs(res.control)) <= 1.0 + 1e-12
+    assert abs(res.T_min - rest.T_min) < 0.1 * 2 * math.pi / w
+    assert res.state("theta")[0] == pytest.approx(th0, abs=1e-12)
+
+
+def test_initial_swing_out_of_range_raises():
+    plant = _chapter6_pendulum(1.0)
+    with pytest.raises(GantryError) as ei:
+        time_optimal_plant(plant, 1.0, 1.0, s0=0.0, theta0=2.0)
+    assert ei.value.field == "theta0"
+    with pytest.raises(GantryError) as ei:
+        time_optimal_plant(plant, 1.0, 1.0, s0=0.0, theta_dot0=float("nan"))
+    assert ei.value.field == "theta_dot0"
+
+
+def test_reference_trajectory_of_a_bang_bang():
+    """ReferenceTrajectory against closed forms: x_T of +a on [0, 1), -a on [1, 2) is the
+    parabola pair; the mean acceleration over [0.5, 1.5] is 0 and over [0.9, 1.0] is 1; the
+    swing equals a scipy integration of the same nonlinear pendulum to 1e-7 rad (1 ms table,
+    linear interpolation)."""
+    from gantryctl.controllers.optimal import ReferenceTrajectory
+
+    tr = ReferenceTrajectory([0.0, 1.0, 2.0], [1.0, -1.0], [0.0, 0.0, 0.0, 0.0], 1.0, t_end=4.0)
+    for t in (0.3, 0.8, 1.25, 1.9, 3.0):
+        x = 0.5 * t * t if t < 1 else (0.5 + (t - 1) - 0.5 * (t - 1) ** 2 if t < 2 else 1.0)
+        assert tr.state(t)[0] == pytest.approx(x, abs=1e-9)
+    assert tr.mean_acceleration(0.5, 1.5) == pytest.approx(0.0, abs=1e-12)
+    assert tr.mean_acceleration(0.9, 1.0) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(tr.mean_accelerations(0.0, 0.5, 5), [1, 1, -1, -1, 0], atol=1e-12)
+    ref = _simulate(np.array([0.0, 1.0, 2.0, 3.1234]), [1.0, -1.0, 0.0], _nonlinear)
+    assert tr.state(3.1234)[1] == pytest.approx(ref[1], abs=1e-7)
+    with pytest.raises(GantryError):
+        ReferenceTrajectory([0.0, 1.0], [1.0, 2.0], [0, 0, 0, 0], 1.0)

@@ -146,7 +146,8 @@ def select_modes(frame, crane, *, n_candidates=12, n_keep=3, positions=None, out
     return ModeSelection(top, scores, full.frequencies_hz.copy(), tuple(outputs), tuple(float(s) for s in positions))
 
 
-def design_plant(frame, crane, modes, *, n_candidates=None, outputs=("x_T", "theta", "cp_x"), rayleigh_zeta=0.005):
+def design_plant(frame, crane, modes, *, n_candidates=None, outputs=("x_T", "theta", "cp_x"), rayleigh_zeta=0.005,
+                 trolley="force"):
     """The planar rigid-cable reduced plant on selected frame modes (the LQR/LQG design model).
 
     Parameters
@@ -165,6 +166,9 @@ def design_plant(frame, crane, modes, *, n_candidates=None, outputs=("x_T", "the
         Plant outputs (must hold the sensors of an LQG controller).
     rayleigh_zeta : float, optional
         Rayleigh damping ratio at the first two modes [-].
+    trolley : {"force", "acceleration"}, optional
+        The input: the drive force ``f_x`` [N] or a commanded trolley acceleration
+        ``a_x`` [m/s^2] (a drive that bounds ``|x_T''|`` directly).
 
     Returns
     -------
@@ -172,12 +176,16 @@ def design_plant(frame, crane, modes, *, n_candidates=None, outputs=("x_T", "the
     """
     from ..reduce import ReducedPlant, modal_basis
 
+    if trolley not in ("force", "acceleration"):
+        raise GantryError("unknown trolley input", field="trolley", value=trolley,
+                          expected="'force' or 'acceleration'")
     idx = list(modes.indices if isinstance(modes, ModeSelection) else modes)
     if not idx or min(idx) < 0:
         raise GantryError("give at least one mode index >= 0", field="modes", value=idx, expected="indices >= 0")
     n = max(idx) + 1 if n_candidates is None else int(n_candidates)
     full = modal_basis(frame, max(n, 2), rayleigh_zeta=rayleigh_zeta)
-    return ReducedPlant(_sub_basis(full, sorted(idx)), crane, planar=True, rigid_cable=True, outputs=outputs)
+    return ReducedPlant(_sub_basis(full, sorted(idx)), crane, planar=True, rigid_cable=True, outputs=outputs,
+                        trolley=trolley)
 
 
 # ----------------------------------------------------------------------------------------
@@ -561,6 +569,13 @@ class LQGController:
         Trolley position reference ``r`` [m] (number or ``r(t)``).
     u_max : float, optional
         Input limit [N] (> 0); ``None`` for none.
+    trajectory : ReferenceTrajectory, optional
+        A full crane-state reference with its input feedforward
+        (:class:`~gantryctl.controllers.optimal.ReferenceTrajectory`, e.g. a time-optimal
+        transfer; acceleration input only): the error state takes ``x_T, theta, x_T_dot,
+        theta_dot`` minus the trajectory's, and the input adds the trajectory's mean
+        acceleration over the coming sample, ``u = u0 + a_ff - K [e; xi]``. Replaces
+        ``reference``.
 
     Attributes
     ----------
@@ -578,7 +593,7 @@ class LQGController:
     """
 
     def __init__(self, lqr, *, sensors=("x_T", "theta"), measurement_noise=None, input_noise=10.0,
-                 state_noise=1e-4, reference=0.0, u_max=None):
+                 state_noise=1e-4, reference=0.0, u_max=None, trajectory=None):
         import control
 
         if not isinstance(lqr, ScheduledLQR):
@@ -636,6 +651,17 @@ class LQGController:
         self.inputs = (lqr.input_name,)
         self.state_names = lqr.state_names
         self.reference = reference
+        self.trajectory = trajectory
+        if trajectory is not None:
+            if lqr.input_name != "a_x":
+                raise GantryError("a trajectory feedforward is an acceleration", field="trajectory",
+                                  value=lqr.input_name, expected="a design on the acceleration input a_x")
+            missing = [nm for nm in ("state", "mean_acceleration", "state_names") if not hasattr(trajectory, nm)]
+            if missing:
+                raise GantryError("not a reference trajectory", field="trajectory", value=type(trajectory).__name__,
+                                  expected="a ReferenceTrajectory (state, mean_acceleration, state_names)")
+            self._traj_idx = [(lqr.state_names.index(nm), j) for j, nm in enumerate(trajectory.state_names)
+                              if nm in lqr.state_names]
         self._ix_y = self.sensors.index("x_T")
         self.reset()
 
@@ -681,10 +707,18 @@ class LQGController:
         if self._pred is None:
             self._pred = x0.copy()
         xh = self._pred + M @ (y - C @ self._pred)
-        r = self._r(t)
         e = xh - x0
-        e[lqr.ix] = xh[lqr.ix] - r
-        v = u0 - float(K[:-1] @ e) - float(K[-1]) * self.integral
+        u_ff = 0.0
+        if self.trajectory is None:
+            r = self._r(t)
+            e[lqr.ix] = xh[lqr.ix] - r
+        else:
+            xr = self.trajectory.state(t)
+            for i, j in self._traj_idx:
+                e[i] = xh[i] - xr[j]
+            r = float(xr[0])
+            u_ff = self.trajectory.mean_acceleration(t, t + Ts)
+        v = u0 + u_ff - float(K[:-1] @ e) - float(K[-1]) * self.integral
         u = v if self.u_max is None else min(max(v, -self.u_max), self.u_max)
         inc = Ts * (y[self._ix_y] - r)
         # the integral enters as -K_xi xi: it pushes into the limit when -K_xi inc has the sign of v - u

@@ -188,6 +188,13 @@ class LinearMPC:
         Start each QP from the shifted previous solution and multipliers.
     terminal : {"riccati", "Q"}, optional
         Terminal weight: the discrete Riccati solution (default) or ``Q``.
+    trajectory : ReferenceTrajectory, optional
+        A state reference with its acceleration feedforward
+        (:class:`~gantryctl.controllers.optimal.ReferenceTrajectory`, e.g. a time-optimal
+        transfer): the stage costs penalise ``x_k - x_ref(t + k Ts)`` on the states it
+        names (the others against the target's steady state) and ``u_k - a_ff,k`` with
+        ``a_ff,k`` the mean feedforward over sample ``k``; the target becomes the
+        trajectory's final ``x_T``. Acceleration input (``a_x``) only.
 
     Raises
     ------
@@ -198,7 +205,7 @@ class LinearMPC:
 
     def __init__(self, sys, sample_time, horizon, *, target=0.0, Q=None, R=None, u_max=None, v_max=None,
                  theta_max=None, state_limits=None, output_limits=None, x_op=None, u_op=None, sensors=None,
-                 state_estimate=None, solver="daqp", warm_start=True, terminal="riccati"):
+                 state_estimate=None, solver="daqp", warm_start=True, terminal="riccati", trajectory=None):
         Ts = check_positive("sample_time", sample_time, unit="s")
         try:
             hor = float(horizon)
@@ -298,6 +305,24 @@ class LinearMPC:
         self._Crows = np.array(rows, dtype=float).reshape(len(rows), nx)
         self._condense()
         self._build_solver()
+        self.trajectory = trajectory
+        if trajectory is not None:
+            if self.inputs[:1] != ("a_x",):
+                raise GantryError("a trajectory feedforward is an acceleration", field="trajectory",
+                                  value=self.inputs, expected="a plant with the input a_x")
+            missing = [nm for nm in ("state", "mean_acceleration", "state_names") if not hasattr(trajectory, nm)]
+            if missing:
+                raise GantryError("not a reference trajectory", field="trajectory", value=type(trajectory).__name__,
+                                  expected="a ReferenceTrajectory (state, mean_acceleration, state_names)")
+            self._traj_idx = [(self.state_names.index(nm), j) for j, nm in enumerate(trajectory.state_names)
+                              if nm in self.state_names]
+            if not any(i == self._ix for i, _ in self._traj_idx):
+                raise GantryError("the trajectory must give x_T", field="trajectory", value=trajectory.state_names,
+                                  expected="names including 'x_T'")
+            target = float(trajectory.state(float("inf"))[[j for i, j in self._traj_idx if i == self._ix][0]])
+            Qb = sla.block_diag(*([self.Q] * self.horizon_steps + [self.P]))
+            self._Fd = 2.0 * self._Gam.T @ Qb
+            self._Rw = 2.0 * np.kron(np.eye(self.horizon_steps), self.R)
         self.set_target(target)
         self.reset()
 
@@ -407,7 +432,31 @@ class LinearMPC:
         """
         y = np.asarray(y, dtype=float).ravel()
         x = np.asarray(self.state_estimate(t, y), dtype=float).ravel() if self.state_estimate else y
-        return self.solve(x).u
+        return self.solve(x, t=t).u
+
+    def unconstrained_gain(self):
+        """The linear feedback the MPC is where no bound is active: ``v_0 = -K e_0``.
+
+        ``K`` is the first ``n_u`` rows of ``H^-1 F`` (the condensed QP's minimiser, without
+        the reference terms, which enter as a feedforward).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n_u, n_x)`` over :attr:`state_names`.
+        """
+        return np.linalg.solve(self.H, self._F)[:self.nu]
+
+    def _trajectory_terms(self, t):
+        """Stacked reference deviations ``D`` (steps 0..N) and input references ``W``."""
+        N, nx, Ts = self.horizon_steps, self.nx, self.sample_time
+        tr = self.trajectory
+        D = np.zeros((N + 1, nx))
+        X = tr.states(t + Ts * np.arange(N + 1))
+        for i, j in self._traj_idx:
+            D[:, i] = X[:, j] - self.x_op[i] - self.x_ss[i]
+        W = tr.mean_accelerations(t, Ts, N)[:, None] - (self.u_op + self.u_ss)[None, :]
+        return D.ravel(), W.ravel()
 
     # -- the QP -------------------------------------------------------------------------
     def _bounds(self, e0):
@@ -434,7 +483,7 @@ class LinearMPC:
             raise GantryError(f"infeasible MPC constraints: the initial state violates the bound on {nm!r}",
                               field=nm, value=float(val[i]), expected=f"|{nm}| <= {self.constraint_bounds[i]:g}")
 
-    def solve(self, x, target=None):
+    def solve(self, x, target=None, t=0.0):
         """Solve the MPC problem at a state.
 
         Parameters
@@ -443,6 +492,8 @@ class LinearMPC:
             Absolute state (``state_names`` order).
         target : float, optional
             New target trolley position [m] (kept for the next calls).
+        t : float, optional
+            Time [s] on the reference trajectory (used with ``trajectory`` only).
 
         Returns
         -------
@@ -464,6 +515,9 @@ class LinearMPC:
         self._check_initial(x_dev)
         e0 = x_dev - self.x_ss
         g = self._F @ e0
+        if self.trajectory is not None:
+            D, W = self._trajectory_terms(float(t))
+            g = g - self._Fd @ D - self._Rw @ W
         lbv, ubv, lba, uba = self._bounds(e0)
         args = dict(h=self._Hdm, g=g, a=self._Gdm, lbx=lbv, ubx=ubv, lba=lba, uba=uba)
         if self.warm_start and self._v0 is not None:

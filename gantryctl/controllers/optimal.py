@@ -54,6 +54,7 @@ __all__ = [
     "time_optimal_rigid",
     "time_optimal_plant",
     "thesis_time_optimal",
+    "ReferenceTrajectory",
 ]
 
 _IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-11,
@@ -510,7 +511,7 @@ def time_optimal_rigid(distance, a_max, *, l_p=1.0, g=9.81, v_max=None, linear=F
 
 
 def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, linear=False, n_intervals=80,
-                       substeps=None, refine=None, phase_nodes=16):
+                       substeps=None, refine=None, phase_nodes=16, theta0=0.0, theta_dot0=0.0):
     """Minimum-time rest-to-rest transfer of a reduced plant (rigid or flexible frame).
 
     The transfer starts and ends at the static equilibria
@@ -550,6 +551,13 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
         bound ``T_uniform``).
     phase_nodes : int, optional
         Shooting nodes per arc in the refinement.
+    theta0 : float, optional
+        Initial in-plane swing angle [rad] (the chapter 6 benchmark starts with 5 deg):
+        the transfer starts from the static equilibrium at ``s0`` with this swing added
+        (trolley at rest) and must still end at rest with no swing. Finite, ``|theta0| <
+        pi / 2``.
+    theta_dot0 : float, optional
+        Initial swing rate [rad/s] (finite).
 
     Returns
     -------
@@ -558,8 +566,8 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
     Raises
     ------
     GantryError
-        For bad bounds, a force input without ``f_max``, a target off the beam, or a
-        problem IPOPT cannot solve.
+        For bad bounds, a force input without ``f_max``, a target off the beam, an
+        initial swing out of range, or a problem IPOPT cannot solve.
     """
     from ..linearize import static_equilibrium
     from ..reduce import ReducedPlant
@@ -578,6 +586,18 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
             raise GantryError("f_max applies to a force input only", field="f_max", value=f_max,
                               expected="None with trolley='acceleration'")
         u_max = a
+    swing0 = []
+    for nm, val, lim in (("theta0", theta0, math.pi / 2), ("theta_dot0", theta_dot0, math.inf)):
+        try:
+            fv = float(val)
+        except (TypeError, ValueError):
+            raise GantryError("must be a number", field=nm, value=val, expected="a finite number") from None
+        if not math.isfinite(fv) or abs(fv) >= lim:
+            raise GantryError("out of range", field=nm, value=val,
+                              expected="|theta0| < pi/2 rad" if nm == "theta0" else "a finite rate [rad/s]")
+        swing0.append(fv)
+    if any(swing0) and "theta" not in plant.crane_names:
+        raise GantryError("the plant has no swing angle", field="theta0", value=theta0, expected="0")
     op0 = static_equilibrium(plant, s0)
     op1 = static_equilibrium(plant, float(s0) + D)
     nx = plant.n_x
@@ -629,7 +649,12 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
         scale[nq + i] = scale[i] * math.sqrt(plant.crane.k / plant.crane.m_p)
     if refine is None:
         refine = plant.basis is None and not force
-    pb = _Problem(rhs, nx, op0.x, op1.x, u_max=u_max, v_index=plant.n_q, v_max=v, acc=acc, a_max=a,
+    x_start = np.array(op0.x, dtype=float)
+    if any(swing0):
+        it = plant.crane_names.index("theta")
+        x_start[it] += swing0[0]
+        x_start[plant.n_q + it] += swing0[1]
+    pb = _Problem(rhs, nx, x_start, op1.x, u_max=u_max, v_index=plant.n_q, v_max=v, acc=acc, a_max=a,
                   scale=scale, names=plant.state_names,
                   model=f"ReducedPlant({plant.n_modes} modes, {plant.trolley}{', linearized' if linear else ''})")
     return _solve(pb, D, a, v, n_intervals, substeps, refine, phase_nodes)
@@ -659,3 +684,222 @@ def thesis_time_optimal(*, v_max=None, n_intervals=80):
     crane = load_crane_params(variant="chapter6")
     plant = ReducedPlant(None, crane, planar=True, rigid_cable=True, trolley="acceleration")
     return time_optimal_plant(plant, 12.0, 1.0, s0=0.0, v_max=v_max, n_intervals=n_intervals)
+
+
+# ----------------------------------------------------------------------------------------
+# the time-optimal transfer as a reference for feedback controllers
+# ----------------------------------------------------------------------------------------
+class ReferenceTrajectory:
+    """A rigid-crane state reference and its acceleration feedforward, e.g. a time-optimal transfer.
+
+    The acceleration ``a(t)`` is piecewise constant on ``breaks`` (zero after the last
+    one); the states ``(x_T, theta, x_T_dot, theta_dot)`` are the nonlinear pendulum
+    ``theta'' = -(g sin(theta) + a cos(theta)) / l`` driven by it from ``x0``, integrated
+    per piece with SciPy's DOP853 to ``rtol = 1e-11`` and tabulated every ``1 ms`` with
+    the derivatives (cubic Hermite interpolation between: error ``O(h^4)``, below 1e-9 for
+    the benchmark's swings, except in the one 1 ms cell holding a switch, where the
+    interpolated rates are off by ``O(jump h)``, below 5e-4 m/s for a 2 m/s^2 jump). Before 0 and after the end the first and last states are held.
+
+    Parameters
+    ----------
+    breaks : array_like
+        Piece start times ``(n + 1,)`` [s], increasing, from 0; the last is the end.
+    values : array_like
+        Acceleration on each piece ``(n,)`` [m/s^2].
+    x0 : array_like
+        Initial state ``(x_T [m], theta [rad], x_T_dot [m/s], theta_dot [rad/s])``.
+    l : float
+        Pendulum length [m] (> 0), e.g. ``l_p + m_p g / k`` for the statically
+        stretched cable.
+    g : float, optional
+        Gravitational acceleration [m/s^2].
+    t_end : float, optional
+        Tabulate up to this time [s] (default the last break).
+
+    Attributes
+    ----------
+    state_names : tuple of str
+        ``("x_T", "theta", "x_T_dot", "theta_dot")``.
+    """
+
+    state_names = ("x_T", "theta", "x_T_dot", "theta_dot")
+
+    def __init__(self, breaks, values, x0, l, *, g=9.81, t_end=None):
+        from scipy.integrate import solve_ivp
+
+        b = np.asarray(breaks, dtype=float).ravel()
+        v = np.asarray(values, dtype=float).ravel()
+        if b.size != v.size + 1 or b.size < 2 or not np.all(np.diff(b) >= 0) or not np.all(np.isfinite(b)):
+            raise GantryError("breaks must be n + 1 increasing times for n values", field="breaks",
+                              value=b.size, expected=f"{v.size + 1} increasing finite times")
+        if not np.all(np.isfinite(v)):
+            raise GantryError("non-finite accelerations", field="values", value="nan/inf", expected="finite")
+        x0 = np.asarray(x0, dtype=float).ravel()
+        if x0.size != 4 or not np.all(np.isfinite(x0)):
+            raise GantryError("need 4 finite initial states", field="x0", value=x0.size,
+                              expected="(x_T, theta, x_T_dot, theta_dot)")
+        l = check_positive("l", l, unit="m")
+        g = check_positive("g", g, unit="m/s^2")
+        # merge equal neighbouring pieces (fewer integrations, same profile)
+        keep = np.r_[True, np.diff(v) != 0.0]
+        self.breaks = np.r_[b[:-1][keep], b[-1]]
+        self.values = v[keep]
+        self.duration = float(self.breaks[-1])
+        t_tab_end = self.duration if t_end is None else max(float(t_end), self.duration)
+        grid = np.arange(0.0, t_tab_end + 1e-3, 1e-3)
+        out = np.empty((grid.size, 4))
+        x = x0.copy()
+
+        def rhs(_, z, a):
+            th = z[1]
+            return [z[2], z[3], a, -(g * math.sin(th) + a * math.cos(th)) / l]
+
+        edges = np.r_[self.breaks, max(t_tab_end, self.duration) + 1e-3]
+        accs = np.r_[self.values, 0.0]
+        for k in range(edges.size - 1):
+            t0, t1 = float(edges[k]), float(edges[k + 1])
+            sel = (grid >= t0) & (grid < t1) if k < edges.size - 2 else (grid >= t0)
+            if t1 <= t0:
+                continue
+            sol = solve_ivp(rhs, (t0, t1), x, method="DOP853", rtol=1e-11, atol=1e-13, dense_output=True,
+                            args=(float(accs[k]),))
+            if np.any(sel):
+                out[sel] = sol.sol(grid[sel]).T
+            x = sol.y[:, -1]
+        acc = self.acceleration(grid)
+        th = out[:, 1]
+        self._deriv = np.column_stack([out[:, 2], out[:, 3], acc, -(g * np.sin(th) + acc * np.cos(th)) / l])
+        self.time, self.table = grid, out
+        self._cum = np.r_[0.0, np.cumsum(self.values * np.diff(self.breaks))]  # int a dt at the breaks
+        self.x0 = x0
+        self.l, self.g = l, g
+
+    @classmethod
+    def from_time_optimal(cls, result, *, l, g=9.81, t_end=None):
+        """The reference of a :class:`TimeOptimalResult` of the rigid crane (acceleration input).
+
+        Parameters
+        ----------
+        result : TimeOptimalResult
+            States ``(x_T, theta, x_T_dot, theta_dot)``, control the acceleration.
+        l : float
+            Pendulum length of its model [m].
+        g : float, optional
+            Gravitational acceleration [m/s^2].
+        t_end : float, optional
+            Tabulate up to this time [s].
+
+        Returns
+        -------
+        ReferenceTrajectory
+        """
+        if not isinstance(result, TimeOptimalResult):
+            raise GantryError("must be a TimeOptimalResult", field="result", value=type(result).__name__)
+        if tuple(result.state_names) != cls.state_names:
+            raise GantryError("need the rigid crane's four states", field="result.state_names",
+                              value=result.state_names, expected=str(cls.state_names))
+        return cls(result.time, result.acceleration, result.states[0], l, g=g, t_end=t_end)
+
+    def state(self, t):
+        """The reference state at ``t`` [s] (held outside the table).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(4,)`` in :attr:`state_names` order.
+        """
+        t = float(t)
+        if t <= 0.0:
+            return self.table[0].copy()
+        if t >= self.time[-1]:
+            return self.table[-1].copy()
+        j = int(t / 1e-3)
+        j = min(max(j, 0), self.time.size - 2)
+        return self._hermite(np.array([t]), np.array([j]))[0]
+
+    def _hermite(self, t, j):
+        h = self.time[j + 1] - self.time[j]
+        w = ((t - self.time[j]) / h)[:, None]
+        h = h[:, None]
+        h00, h10 = 2 * w**3 - 3 * w**2 + 1, w**3 - 2 * w**2 + w
+        h01, h11 = -2 * w**3 + 3 * w**2, w**3 - w**2
+        return (h00 * self.table[j] + h10 * h * self._deriv[j] + h01 * self.table[j + 1]
+                + h11 * h * self._deriv[j + 1])
+
+    def states(self, t):
+        """The reference states at times ``t`` [s] (vectorised :meth:`state`).
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s], shape ``(n,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n, 4)``.
+        """
+        t = np.clip(np.asarray(t, dtype=float).ravel(), 0.0, self.time[-1])
+        j = np.clip((t / 1e-3).astype(int), 0, self.time.size - 2)
+        return self._hermite(t, j)
+
+    def mean_accelerations(self, t0, sample_time, n):
+        """Means of the feedforward over ``n`` consecutive samples from ``t0`` [m/s^2].
+
+        Parameters
+        ----------
+        t0 : float
+            Start of the first sample [s].
+        sample_time : float
+            Sample length [s], > 0.
+        n : int
+            Number of samples.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n,)``: the mean over ``[t0 + k Ts, t0 + (k + 1) Ts]``.
+        """
+        Ts = check_positive("sample_time", sample_time, unit="s")
+        edges = float(t0) + Ts * np.arange(int(n) + 1)
+        cum = np.interp(edges, self.breaks, self._cum)  # int_0^t a dt (piecewise linear, constant after)
+        return np.diff(cum) / Ts
+
+    def acceleration(self, t):
+        """The feedforward acceleration [m/s^2] at times ``t`` [s] (0 outside the profile).
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        t = np.asarray(t, dtype=float)
+        k = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, self.values.size - 1)
+        return np.where((t >= 0.0) & (t < self.duration), self.values[k], 0.0)
+
+    def mean_acceleration(self, t0, t1):
+        """The exact mean of the feedforward over ``[t0, t1]`` [m/s^2] (the held input that
+        gives the same velocity change over a sample).
+
+        Parameters
+        ----------
+        t0, t1 : float
+            Interval [s], ``t1 > t0``.
+
+        Returns
+        -------
+        float
+        """
+        t0, t1 = float(t0), float(t1)
+        if not t1 > t0:
+            raise GantryError("need t1 > t0", field="t1", value=t1, expected=f"> {t0}")
+        return float(self.mean_accelerations(t0, t1 - t0, 1)[0])
