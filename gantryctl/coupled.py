@@ -32,15 +32,25 @@ Axes and units: x along the top beam, y up, z lateral; SI.
 
 from __future__ import annotations
 
+import ctypes
+import hashlib
 import math
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
+import scipy.linalg as sla
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .eom import CraneParams, build_crane_model, direct_field, element_field
+from . import compiled as _compiled
 from .compiled import native_vector
 from .integrate import RK4_STAGE_SAMPLE, rk_step, tableau
 from .errors import GantryError, SimulationError, check_positive
@@ -63,9 +73,531 @@ COUPLINGS = ("thesis", "corrected", "iterated")
 #: Compiled coupling passes, per crane model and moving mass (one process).
 _PASS_CACHE = {}
 
-#: Inner loops use dense inverses up to this many free DOFs (a BLAS matvec beats a
-#: sparse triangular solve on small frames).
+#: The legacy dense path (``solver="auto"``) inverts ``A0`` up to this many free DOFs.
 DENSE_MAX = 600
+
+#: Keep ``Z_e = A0^{-1} P_e`` for every support element while they fit in this many bytes
+#: (then ``q1 = y0 + Z_e c_e`` costs 12 n flops); beyond, the moving element's share is one
+#: more banded solve a step and ``G_e`` comes from the selected inverse (memory O(n)).
+Z_MAX_BYTES = 32 * 2**20
+
+#: Steps per call of the native loop in :meth:`CoupledSimulator.run`.
+NATIVE_CHUNK = 1000
+
+
+# ----------------------------------------------------------------------------------------
+# the native step loop: banded Cholesky + Newmark update + the compiled crane pass, in C
+# ----------------------------------------------------------------------------------------
+_KERNEL_SOURCE = r"""
+/* gantryctl coupled Newmark-RK4 step loop (see gantryctl/coupled.py, _KERNEL_SOURCE). */
+#include <math.h>
+#include <string.h>
+
+typedef long long ci;
+typedef int (*cfun)(const double** arg, double** res, ci* iw, double* w, int mem);
+
+/* pointer slots */
+enum { P_L, P_FIRST, P_PERM, P_WORK, P_SP, P_SI, P_SX, P_F, P_X, P_IDX, P_Z, P_GS, P_PF, P_LO, P_HI, P_XN,
+       P_VIN, P_FM, P_ARGM, P_RESM, P_IWM, P_WM, P_OUTM, P_FP, P_ARGP, P_RESP, P_IWP, P_WP, P_OUTP,
+       P_OUTD, P_XC, P_Y0, P_HM, P_HC, P_Q1, P_B, P_NP, P_RP };
+/* integer slots */
+enum { I_N, I_KD, I_S_COLS, I_NS, I_NXC, I_NE, I_NPF, I_NNODES, I_O_XC, I_O_G4, I_O_Y0E, I_O_U0, I_O_U1,
+       I_O_PF0, I_O_PF1, I_O_GE, I_O_T0, I_O_H, I_FUSED, I_PASSES, I_OC0, I_OC1, I_OC2, I_OC3, I_OC4,
+       I_OC5, I_IX, I_IXD, I_IPHI, I_NOUT, I_LAW, I_E, I_LOADED, I_HASZ, I_K, I_EVERY, I_NI };
+/* double slots */
+enum { D_A0, D_A1, D_A2, D_A3, D_A4, D_A5, D_A6, D_A7, D_DT, D_LEN, D_FMAX, D_AMAX, D_VMAX, D_TAU, D_LAST0,
+       D_LAST1, D_CF0, D_CF1, D_CF2, D_ND };
+
+/* solve L L^T x = b in the permuted numbering; b (original numbering, n) -> x (original, n).
+   Row i of L is stored from its first nonzero column on: Le[rp[i] + j - first[i]] = L[i][j],
+   the diagonal slot holding 1 / L[i][i]; rows of b before `start` are zero. */
+static void band_solve(int n, const double* restrict Le, const ci* restrict rp, const int* restrict first,
+                       const int* restrict perm, double* restrict w, const double* restrict b,
+                       double* restrict x, int start) {
+    int i, j;
+    for (i = 0; i < start; i++) w[i] = 0.0;
+    for (i = start; i < n; i++) w[i] = b[perm[i]];
+    for (i = start; i < n; i++) { /* forward: dot form */
+        const double* Li = Le + rp[i] - first[i];   /* Li[j] = L[i][j] */
+        int j0 = first[i] > start ? first[i] : start;
+        double s0 = 0.0, s1_ = 0.0, s2 = 0.0, s3 = 0.0;
+        for (j = j0; j + 3 < i; j += 4) {
+            s0 += Li[j] * w[j]; s1_ += Li[j + 1] * w[j + 1]; s2 += Li[j + 2] * w[j + 2]; s3 += Li[j + 3] * w[j + 3];
+        }
+        for (; j < i; j++) s0 += Li[j] * w[j];
+        w[i] = (w[i] - ((s0 + s1_) + (s2 + s3))) * Li[i];
+    }
+    for (i = n - 1; i >= 0; i--) { /* backward: axpy form with row i of L */
+        const double* Li = Le + rp[i] - first[i];
+        double xi = w[i] * Li[i];
+        w[i] = xi;
+        for (j = first[i]; j < i; j++) w[j] -= Li[j] * xi;
+    }
+    for (i = 0; i < n; i++) x[perm[i]] = w[i];
+}
+
+/* selected inverse: Zb[i*(kd+1) + d] = (A^-1)[i][i+d] (permuted numbering) for d <= kd */
+int gk_selinv(int n, int kd, const double* L, double* Zb) {
+    int i, a, d;
+    const int s1 = kd + 1;
+    for (i = n - 1; i >= 0; i--) {
+        const double Lii = 1.0 / L[(size_t)i * s1 + kd]; /* the diagonal slot holds 1 / L[i][i] */
+        int m = kd < n - 1 - i ? kd : n - 1 - i;
+        for (d = 1; d <= m; d++) {
+            double s = 0.0;
+            for (a = 1; a <= m; a++) {
+                int k = i + a, j = i + d;
+                double Lki = L[(size_t)k * s1 + kd - a];
+                double Zkj = k <= j ? Zb[(size_t)k * s1 + (j - k)] : Zb[(size_t)j * s1 + (k - j)];
+                s += Lki * Zkj;
+            }
+            Zb[(size_t)i * s1 + d] = -s / Lii;
+        }
+        {
+            double s = 0.0;
+            for (a = 1; a <= m; a++) s += L[(size_t)(i + a) * s1 + kd - a] * Zb[(size_t)i * s1 + a];
+            Zb[(size_t)i * s1] = (1.0 / Lii - s) / Lii;
+        }
+    }
+    return 0;
+}
+
+/* x = A^{-1} b (original numbering, n) */
+int gk_solve(int n, const double* Le, const ci* rp, const int* first, const int* perm, double* work,
+             const double* b, double* x) {
+    band_solve(n, Le, rp, first, perm, work, b, x, 0);
+    return 0;
+}
+
+static double clip(double x, double lim) { return isinf(lim) ? x : fmin(fmax(x, -lim), lim); }
+
+static double law(ci* I, double* D, double c, double v, double h) {
+    double a;
+    switch (I[I_LAW]) {
+    case 0: return c;
+    case 1: return clip(c, D[D_FMAX]);
+    case 2: a = c; break;
+    default: a = (c - v) / (D[D_TAU] == 0.0 ? h : fmax(D[D_TAU], h)); break;
+    }
+    a = clip(a, D[D_AMAX]);
+    if (!isinf(D[D_VMAX])) a = fmin(fmax(a, (-D[D_VMAX] - v) / h), (D[D_VMAX] - v) / h);
+    return a;
+}
+
+static void load_element(void** P, ci* I, int e) {
+    double* vin = (double*)P[P_VIN];
+    int npf = (int)I[I_NPF], ns = (int)I[I_NS], j;
+    const double* pf = (const double*)P[P_PF] + (size_t)e * npf;
+    const double* G = (const double*)P[P_GS] + (size_t)e * ns * ns;
+    for (j = 0; j < npf; j++) { vin[I[I_O_PF0] + j] = pf[j]; vin[I[I_O_PF1] + j] = pf[j]; }
+    for (j = 0; j < ns * ns; j++) vin[I[I_O_GE] + j] = G[j];
+}
+
+static void gather4(void** P, ci* I, int e) {
+    double* vin = (double*)P[P_VIN];
+    const double* X = (const double*)P[P_X];
+    int n1 = (int)I[I_N] + 1, ns = (int)I[I_NS], j, r;
+    const int* idx = (const int*)P[P_IDX] + (size_t)e * ns;
+    for (j = 0; j < ns; j++)
+        for (r = 0; r < 4; r++) vin[I[I_O_G4] + 4 * j + r] = X[(size_t)r * n1 + idx[j]];
+}
+
+static void gather_y0e(void** P, ci* I, int e) {
+    double* vin = (double*)P[P_VIN];
+    const double* y0 = (const double*)P[P_Y0];
+    int ns = (int)I[I_NS], j;
+    const int* idx = (const int*)P[P_IDX] + (size_t)e * ns;
+    for (j = 0; j < ns; j++) vin[I[I_O_Y0E] + j] = y0[idx[j]];
+}
+
+static int call(void** P, int which) {
+    cfun f = (cfun)(which ? P[P_FP] : P[P_FM]);
+    if (which) return f((const double**)P[P_ARGP], (double**)P[P_RESP], (ci*)P[P_IWP], (double*)P[P_WP], 0);
+    return f((const double**)P[P_ARGM], (double**)P[P_RESM], (ci*)P[P_IWM], (double*)P[P_WM], 0);
+}
+
+/* element holding x, or -1 off the beam / non-finite (TopBeamSupport.locate) */
+static int locate(void** P, ci* I, double* D, double x) {
+    const double* xn = (const double*)P[P_XN];
+    int nn = (int)I[I_NNODES], lo, hi, e;
+    double L = D[D_LEN];
+    if (nn == 0) return 0;
+    if (!isfinite(x)) return -1;
+    if (!(-1e-9 * L <= x && x <= L * (1 + 1e-9))) return -1;
+    lo = 0; hi = nn; /* searchsorted(xn, x, side="right") */
+    while (lo < hi) { int mid = (lo + hi) / 2; if (xn[mid] <= x) lo = mid + 1; else hi = mid; }
+    e = lo - 1;
+    if (e < 0) e = 0;
+    if (e > (int)I[I_NE] - 1) e = (int)I[I_NE] - 1;
+    return e;
+}
+
+/* one crane pass on element e with its node crossing (CoupledStepper._crane_part); returns the
+   element after the step or -1 (left the beam: the Python step reports it) */
+static int crane_part(void** P, ci* I, double* D, int e, const double* xc) {
+    double* vin = (double*)P[P_VIN];
+    const double* o = (const double*)P[P_OUTP];
+    const double* lo = (const double*)P[P_LO];
+    const double* hi = (const double*)P[P_HI];
+    int ix = (int)I[I_IX], nxc = (int)I[I_NXC], e1, j;
+    double dt = D[D_DT], xb, tau;
+    if (call(P, 1)) return -2;
+    if (lo[e] <= o[ix] && o[ix] < hi[e]) return e;
+    e1 = locate(P, I, D, o[ix]);
+    if (e1 < 0) return -1;
+    xb = o[ix] >= hi[e] ? hi[e] : lo[e];
+    tau = dt * fmin(fmax((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0);
+    vin[I[I_O_H]] = tau;
+    if (call(P, 1)) return -2;
+    for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = o[I[I_OC0] + j];
+    gather4(P, I, e1);
+    gather_y0e(P, I, e1);
+    load_element(P, I, e1);
+    vin[I[I_O_T0]] = tau;
+    vin[I[I_O_H]] = dt - tau;
+    if (call(P, 1)) return -2;
+    vin[I[I_O_T0]] = 0.0;
+    vin[I[I_O_H]] = dt;
+    for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = xc[j];
+    load_element(P, I, e);
+    gather_y0e(P, I, e);
+    return e1;
+}
+
+/* q1 = y0 + Z_e c (stored Z_e) or y0 + A0^{-1} P_e c (a solve from the element's first row) */
+static void apply_z(void** P, ci* I, int e, const double* c, double* q1) {
+    int n = (int)I[I_N], n1 = n + 1, ns = (int)I[I_NS], r, j;
+    const double* y0 = (const double*)P[P_Y0];
+    if (I[I_HASZ]) {
+        const double* Z = (const double*)P[P_Z] + (size_t)e * n1 * ns;
+        for (r = 0; r < n1; r++) {
+            const double* Zr = Z + (size_t)r * ns;
+            double s = 0.0;
+            for (j = 0; j < ns; j++) s += Zr[j] * c[j];
+            q1[r] = y0[r] + s;
+        }
+    } else {
+        double* b = (double*)P[P_B];
+        const int* idx = (const int*)P[P_IDX] + (size_t)e * ns;
+        const int* perm = (const int*)P[P_PERM];
+        int start = n;
+        for (r = 0; r < n1; r++) b[r] = 0.0;
+        for (j = 0; j < ns; j++) b[idx[j]] += c[j];
+        /* the first permuted row holding a nonzero of the right-hand side */
+        {
+            const ci* ip = (const ci*)P[P_NP]; /* inverse permutation, n */
+            for (j = 0; j < ns; j++) if (idx[j] < n && ip[idx[j]] < start) start = (int)ip[idx[j]];
+        }
+        if (start >= n) start = 0;
+        band_solve(n, (const double*)P[P_L], (const ci*)P[P_RP], (const int*)P[P_FIRST], perm, (double*)P[P_WORK],
+                   b, q1, start);
+        q1[n] = 0.0;
+        for (r = 0; r < n1; r++) q1[r] += y0[r];
+        (void)perm;
+    }
+}
+
+/* status: 0 all steps done; 1 + j: step j (0-based) was not taken (the Python step must take it);
+   -(1 + j): step j was taken and the state is non-finite or phi is out of range */
+int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const double* U1, const double* C3,
+           double* rec, int rec_stride) {
+    int n = (int)I[I_N], n1 = n + 1, ns = (int)I[I_NS], nxc = (int)I[I_NXC], i, j, k;
+    double* X = (double*)P[P_X];
+    double *q = X, *v = X + n1, *a = X + 2 * (size_t)n1, *an = X + 3 * (size_t)n1;
+    double* vin = (double*)P[P_VIN];
+    double* xc = (double*)P[P_XC];
+    double* y0 = (double*)P[P_Y0];
+    double* hm = (double*)P[P_HM];
+    double* hc = (double*)P[P_HC];
+    double* q1 = (double*)P[P_Q1];
+    double* b = (double*)P[P_B];
+    const double* F = (const double*)P[P_F];
+    const int* Sp = (const int*)P[P_SP];
+    const int* Si = (const int*)P[P_SI];
+    const double* Sx = (const double*)P[P_SX];
+    const double* lo = (const double*)P[P_LO];
+    const double* hi = (const double*)P[P_HI];
+    const int* outd = (const int*)P[P_OUTD];
+    const double a0 = D[D_A0], a1 = D[D_A1], a2 = D[D_A2], a3 = D[D_A3], a4 = D[D_A4], a5 = D[D_A5],
+                 a6 = D[D_A6], a7 = D[D_A7], dt = D[D_DT];
+    const int ix = (int)I[I_IX], ixd = (int)I[I_IXD], iphi = (int)I[I_IPHI];
+    const int oc0 = (int)I[I_OC0], oc1 = (int)I[I_OC1], oc2 = (int)I[I_OC2], oc3 = (int)I[I_OC3],
+              oc4 = (int)I[I_OC4];
+    double xc1[64];
+    if (nxc > 64) return 1;
+    for (k = 0; k < nsteps; k++) {
+        int e = (int)I[I_E], e1 = e, it = 0, done = 0;
+        const double* o = 0;
+        /* inputs at the RK4 stages and at the step end */
+        if (C3) {
+            double vv = xc[ixd];
+            for (j = 0; j < 9; j++) vin[I[I_O_U0] + j] = 0.0;
+            for (j = 0; j < 3; j++) vin[I[I_O_U0] + 3 * j] = law(I, D, C3[3 * k + j], vv, dt);
+            vin[I[I_O_U1]] = vin[I[I_O_U0] + 6];
+            vin[I[I_O_U1] + 1] = 0.0;
+            vin[I[I_O_U1] + 2] = 0.0;
+        } else {
+            for (j = 0; j < 9; j++) vin[I[I_O_U0] + j] = U9[9 * k + j];
+            for (j = 0; j < 3; j++) vin[I[I_O_U1] + j] = U1[3 * k + j];
+        }
+        if (I[I_LOADED] != e) { load_element(P, I, e); I[I_LOADED] = e; }
+        for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = xc[j];
+        /* Newmark history terms and the constant part of the effective load, solved once */
+        for (i = 0; i < n1; i++) {
+            hm[i] = a0 * q[i] + a2 * v[i] + a3 * a[i];
+            hc[i] = a1 * q[i] + a4 * v[i] + a5 * a[i];
+        }
+        for (i = 0; i < n1; i++) {
+            double s = 0.0;
+            int p;
+            for (p = Sp[i]; p < Sp[i + 1]; p++) { int c = Si[p]; s += Sx[p] * (c < n1 ? hm[c] : hc[c - n1]); }
+            b[i] = F[i] + s;
+        }
+        band_solve(n, (const double*)P[P_L], (const ci*)P[P_RP], (const int*)P[P_FIRST], (const int*)P[P_PERM],
+                   (double*)P[P_WORK], b, y0, 0);
+        y0[n] = 0.0;
+        for (i = 0; i < n1; i++) an[i] = a[i];
+        gather_y0e(P, I, e);
+        if (I[I_FUSED]) {
+            gather4(P, I, e);
+            if (call(P, 0)) return 1 + k;
+            o = (const double*)P[P_OUTM];
+            if (lo[e] <= o[ix] && o[ix] < hi[e]) { apply_z(P, I, e, o + oc3, q1); it = 1; done = 1; }
+        }
+        if (!done) {
+            for (it = 0; it < (int)I[I_PASSES]; it++) {
+                gather4(P, I, e);
+                e1 = crane_part(P, I, D, e, xc);
+                if (e1 < 0) { for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = xc[j]; return 1 + k; }
+                o = (const double*)P[P_OUTP];
+                apply_z(P, I, e1, o + oc3, q1);
+                if (it + 1 < (int)I[I_PASSES])
+                    for (i = 0; i < n1; i++) an[i] = a0 * q1[i] - hm[i];
+            }
+            it = (int)I[I_PASSES] - 1;
+        }
+        for (j = 0; j < nxc; j++) xc1[j] = o[oc0 + j];
+        /* commit */
+        for (i = 0; i < n1; i++) {
+            double an_ = a0 * q1[i] - hm[i];
+            v[i] += a6 * a[i];
+            v[i] += a7 * an_;
+            q[i] = q1[i];
+            a[i] = an_;
+        }
+        q[n] = v[n] = a[n] = an[n] = 0.0;
+        for (j = 0; j < nxc; j++) xc[j] = xc1[j];
+        I[I_E] = e1;
+        D[D_LAST0] = o[oc1 + ixd];
+        D[D_LAST1] = o[oc2];
+        D[D_CF0] = o[oc4]; D[D_CF1] = o[oc4 + 1]; D[D_CF2] = o[oc4 + 2];
+        if (rec) {
+            double* row = rec + (size_t)k * rec_stride;
+            for (j = 0; j < nxc; j++) row[j] = xc[j];
+            row[nxc] = D[D_LAST0];
+            row[nxc + 1] = D[D_LAST1];
+            row[nxc + 2] = D[D_CF0]; row[nxc + 3] = D[D_CF1]; row[nxc + 4] = D[D_CF2];
+            for (j = 0; j < (int)I[I_NOUT]; j++) row[nxc + 5 + j] = q[outd[j]];
+        }
+        {
+            int bad = 0;
+            for (j = 0; j < nxc; j++) bad |= !isfinite(xc[j]);
+            I[I_K] += 1;
+            /* the swing angle is checked where the Python loop checks it: every I_EVERY levels */
+            if (iphi >= 0 && I[I_K] % I[I_EVERY] == 0 && fabs(xc[iphi]) > 1.4835298641951802) bad = 1;
+            if (!bad) { double s = 0.0; for (i = 0; i < n; i++) s += q[i] * 0.0; bad = !isfinite(s); }
+            if (bad) return -(1 + k);
+        }
+        (void)it; (void)ns;
+    }
+    return 0;
+}
+"""
+
+_KERNEL = {}
+_KERNEL_LOCK = threading.Lock()
+
+
+def _kernel():
+    """The compiled step-loop library (ctypes), or None without a C compiler.
+
+    Compiled once per machine with ``gcc -O3`` into :func:`gantryctl.compiled.cache_dir`
+    (keyed by the source's hash; an atomic rename publishes it).
+    """
+    with _KERNEL_LOCK:
+        if "lib" in _KERNEL:
+            return _KERNEL["lib"]
+        lib = None
+        cc = None if os.environ.get("GANTRYCTL_NO_COMPILE") else (
+            shutil.which(os.environ.get("GANTRYCTL_CC", "")) if os.environ.get("GANTRYCTL_CC")
+            else shutil.which("gcc") or shutil.which("cc"))
+        if cc is not None:
+            key = hashlib.sha1(_KERNEL_SOURCE.encode()).hexdigest()[:16]
+            path = _compiled.cache_dir() / f"gantry_kernel_{key}.so"
+            if not path.exists():
+                tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
+                try:
+                    c = os.path.join(tmp, "kernel.c")
+                    with open(c, "w") as fh:
+                        fh.write(_KERNEL_SOURCE)
+                    out = os.path.join(tmp, path.name)
+                    subprocess.run([cc, "-O3", "-shared", "-fPIC", "-w", "-o", out, c, "-lm"], check=True,
+                                   capture_output=True, timeout=300)
+                    os.replace(out, path)
+                except (subprocess.SubprocessError, OSError):
+                    path = None
+                finally:
+                    shutil.rmtree(tmp, ignore_errors=True)
+            if path is not None:
+                lib = ctypes.CDLL(str(path))
+                vp = ctypes.c_void_p
+                lib.gk_run.restype = ctypes.c_int
+                lib.gk_run.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp, ctypes.c_int]
+                lib.gk_selinv.restype = ctypes.c_int
+                lib.gk_selinv.argtypes = [ctypes.c_int, ctypes.c_int, vp, vp]
+                lib.gk_solve.restype = ctypes.c_int
+                lib.gk_solve.argtypes = [ctypes.c_int, vp, vp, vp, vp, vp, vp, vp]
+        _KERNEL["lib"] = lib
+        return lib
+
+
+#: Slots of the kernel's pointer (P), integer (I) and double (D) tables (see the C enums).
+_P = ("L first perm work Sp Si Sx F X idx Z Gs PF lo hi xn vin fm argm resm iwm wm outm fp argp resp iwp wp "
+      "outp outd xc y0 hm hc q1 b iperm rp").split()
+_I = ("n kd s_cols ns nxc ne npf nnodes o_xc o_G4 o_y0e o_u0 o_u1 o_pf0 o_pf1 o_Ge o_t0 o_h fused passes "
+      "oc0 oc1 oc2 oc3 oc4 oc5 ix ixd iphi nout law e loaded hasz k every").split()
+_D = "a0 a1 a2 a3 a4 a5 a6 a7 dt length fmax amax vmax tau last0 last1 cf0 cf1 cf2".split()
+
+
+class BandedCholesky:
+    """``A = L L^T`` of a sparse symmetric positive definite matrix, renumbered to a narrow band.
+
+    Reverse Cuthill-McKee renumbering, LAPACK's banded Cholesky (``dpbtrf`` through
+    :func:`scipy.linalg.cholesky_banded`), and the factor kept row by row with each row's
+    envelope (its first nonzero column), which the native solves skip to: the work per
+    solve is ``2 n p`` multiply-adds for the mean profile ``p`` (~30 on the thesis frame),
+    linear in the DOFs.
+
+    Parameters
+    ----------
+    A : sparse matrix, shape (n, n)
+        Symmetric positive definite.
+    groups : ndarray of int, shape (n_g, m), optional
+        Index groups (e.g. the free DOFs of each support element; -1 entries ignored) whose
+        every pair must fall inside the band, so that :meth:`inverse_entries` can read
+        them (an element's axial and bending DOFs need not be coupled in ``A``).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If ``A`` is not positive definite.
+    """
+
+    def __init__(self, A, groups=None):
+        A = sp.csr_matrix(A, dtype=float)
+        n = A.shape[0]
+        self.n = n
+        G = abs(A)
+        if groups is not None and n > 1:
+            rr, cc = [], []
+            for g in np.asarray(groups, dtype=int):
+                g = g[g >= 0]
+                rr.append(np.repeat(g, g.size))
+                cc.append(np.tile(g, g.size))
+            if rr:
+                rr, cc = np.concatenate(rr), np.concatenate(cc)
+                G = G + sp.csr_matrix((np.ones(rr.size), (rr, cc)), shape=(n, n))
+        perm = reverse_cuthill_mckee(G.tocsr(), symmetric_mode=False).astype(np.int64) if n > 1 else np.arange(n)
+        self.perm = np.ascontiguousarray(perm, dtype=np.int32)
+        self.iperm = np.empty(n, dtype=np.int64)
+        self.iperm[perm] = np.arange(n)
+        B = A[perm][:, perm].tocoo()
+        low = B.row >= B.col
+        r, c, v = B.row[low], B.col[low], B.data[low]
+        Gp = G.tocsr()[perm][:, perm].tocoo()
+        kd = int(np.max(np.abs(Gp.row - Gp.col))) if Gp.nnz else 0
+        self.kd = kd
+        ab = np.zeros((kd + 1, n))
+        ab[r - c, c] = v
+        self.cb = sla.cholesky_banded(ab, lower=True)
+        # row layout: Lr[i, kd - (i - j)] = L[i, j]
+        Lr = np.zeros((n, kd + 1))
+        for d in range(kd + 1):
+            Lr[d:, kd - d] = self.cb[d, :n - d]
+        Lr[:, kd] = 1.0 / Lr[:, kd]  # the native solves multiply by the reciprocal diagonal
+        self.L = np.ascontiguousarray(Lr)
+        first = np.arange(n)
+        np.minimum.at(first, r, c)
+        self.first = np.ascontiguousarray(first, dtype=np.int32)
+        self._work = np.zeros(max(n, 1))
+        # the envelope rows (first nonzero column .. diagonal), contiguous, for the solves
+        cnt = np.arange(n) - first + 1
+        self.rp = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(cnt, out=self.rp[1:])
+        cols = np.concatenate([np.arange(f, i + 1) for i, f in enumerate(first.tolist())]) if n else np.zeros(0, int)
+        rows = np.repeat(np.arange(n), cnt)
+        self.Le = np.ascontiguousarray(Lr[rows, kd - (rows - cols)])
+
+    def solve(self, b):
+        """``A^{-1} b`` for a vector or the columns of a matrix (original numbering)."""
+        b = np.asarray(b, dtype=float)
+        lib = _kernel()
+        if b.ndim == 1 and lib is not None:  # the native loop's own solve (same round-off)
+            b = np.ascontiguousarray(b)
+            x = np.empty(self.n)
+            lib.gk_solve(self.n, self.Le.ctypes.data, self.rp.ctypes.data, self.first.ctypes.data, self.perm.ctypes.data,
+                         self._work.ctypes.data, b.ctypes.data, x.ctypes.data)
+            return x
+        x = sla.cho_solve_banded((self.cb, True), b[self.perm])
+        out = np.empty_like(x)
+        out[self.perm] = x
+        return out
+
+    def inverse_band(self):
+        """The selected inverse: ``Zb[i, d] = (A^{-1})[i, i + d]`` in the renumbering, d <= kd.
+
+        Every entry of ``A^{-1}`` inside the band, by the Takahashi recurrence on the
+        factor (``n kd^2`` operations; native when a compiler is available).
+        """
+        n, kd = self.n, self.kd
+        Zb = np.zeros((n, kd + 1))
+        lib = _kernel()
+        if lib is not None:
+            lib.gk_selinv(n, kd, self.L.ctypes.data, Zb.ctypes.data)
+            return Zb
+        L = self.L
+        for i in range(n - 1, -1, -1):
+            m = min(kd, n - 1 - i)
+            Lii = 1.0 / L[i, kd]
+            if m:
+                Lc = np.array([L[i + a, kd - a] for a in range(1, m + 1)])
+                W = np.empty((m, m))
+                for a in range(m):
+                    for d in range(m):
+                        k, j = i + 1 + a, i + 1 + d
+                        W[a, d] = Zb[k, j - k] if k <= j else Zb[j, k - j]
+                Zb[i, 1:m + 1] = -(Lc @ W) / Lii
+                Zb[i, 0] = (1.0 / Lii - Lc @ Zb[i, 1:m + 1]) / Lii
+            else:
+                Zb[i, 0] = 1.0 / Lii**2
+        return Zb
+
+    def inverse_entries(self, rows, cols, Zb=None):
+        """Entries ``(A^{-1})[rows, cols]`` (original numbering) inside the band.
+
+        Parameters
+        ----------
+        rows, cols : ndarray of int
+            Index pairs (broadcast); every pair must lie within the renumbered band.
+        Zb : ndarray, optional
+            :meth:`inverse_band`, if already computed.
+        """
+        Zb = self.inverse_band() if Zb is None else Zb
+        i, j = self.iperm[np.asarray(rows)], self.iperm[np.asarray(cols)]
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        if np.any(hi - lo > self.kd):
+            raise ValueError("entry outside the band")
+        return Zb[lo, hi - lo]
 
 
 # ----------------------------------------------------------------------------------------
@@ -195,9 +727,15 @@ class MovingNewmark:
         Free DOF of each support coordinate of each element (-1 restrained).
     beta, gamma : float
         Newmark parameters (1/4, 1/2: constant average acceleration).
+    solver : {"auto", "banded", "dense"}
+        ``"banded"``: the banded Cholesky factor (:class:`BandedCholesky`) for every mesh
+        size, as the native step loop needs it. ``"dense"``: the explicit inverse of ``A0``
+        (SuperLU above :data:`DENSE_MAX` DOFs) and the NumPy loop, bit for bit the
+        arithmetic the golden trajectories were recorded with. ``"auto"``: dense up to
+        :data:`DENSE_MAX` free DOFs, banded above.
     """
 
-    def __init__(self, M, C, K, dt, dof_table, beta=0.25, gamma=0.5):
+    def __init__(self, M, C, K, dt, dof_table, beta=0.25, gamma=0.5, solver="auto"):
         dt = check_positive("dt", dt, unit="s")
         self.M, self.C, self.K = (sp.csr_matrix(X, dtype=float) for X in (M, C, K))
         n = self.K.shape[0]
@@ -207,49 +745,81 @@ class MovingNewmark:
         self.a = (1 / (b * dt * dt), g / (b * dt), 1 / (b * dt), 1 / (2 * b) - 1, g / b - 1,
                   0.5 * dt * (g / b - 2), dt * (1 - g), g * dt)
         a0, a1 = self.a[:2]
-        A0 = (self.K + a0 * self.M + a1 * self.C).tocsc()
+        A0 = (self.K + a0 * self.M + a1 * self.C).tocsr()
         tab = np.asarray(dof_table, dtype=int)
         self.idx = np.where(tab >= 0, tab, n)  # padded: restrained -> dummy slot n
         self.mask = (tab >= 0).astype(float)
-        if n <= DENSE_MAX:
+        if solver not in ("auto", "banded", "dense"):
+            raise GantryError("unknown solver", field="solver", value=solver, expected="auto, banded or dense")
+        dense = solver == "dense" or (solver == "auto" and n <= DENSE_MAX)
+        self.chol = self._Ainv = None
+        if dense and n <= DENSE_MAX:
             self._Ainv = np.linalg.inv(A0.toarray())
             solve = self._Ainv.__matmul__
         else:
-            self._lu = spla.splu(A0)
-            solve = self._lu.solve
+            try:  # one banded Cholesky factor for every mesh size (SuperLU if A0 is not SPD)
+                if dense:
+                    raise np.linalg.LinAlgError
+                self.chol = BandedCholesky(A0, groups=tab)
+                solve = self.chol.solve
+            except np.linalg.LinAlgError:
+                self._lu = spla.splu(A0.tocsc())
+                solve = self._lu.solve
         self._solve = solve
         n_e, n_s = tab.shape
-        Z = np.zeros((n_e, n + 1, n_s))
-        for e in range(n_e):
-            cols = np.zeros((n, n_s))
-            for j in range(n_s):
-                if tab[e, j] >= 0:
-                    cols[tab[e, j], j] = 1.0
-            Z[e, :n] = solve(cols)
-        self.Z = Z
-        self.G = np.stack([Z[e][self.idx[e]] * self.mask[e][:, None] for e in range(n_e)])
+        store_z = self.chol is None or n_e * (n + 1) * n_s * 8 <= Z_MAX_BYTES or _kernel() is None
+        if store_z:
+            cols = np.zeros((n, n_e * n_s))
+            for e in range(n_e):
+                for j in range(n_s):
+                    if tab[e, j] >= 0:
+                        cols[tab[e, j], e * n_s + j] = 1.0
+            Zs = solve(cols).reshape(n, n_e, n_s)
+            Z = np.zeros((n_e, n + 1, n_s))
+            Z[:, :n] = Zs.transpose(1, 0, 2)
+            self.Z = Z
+            self.G = np.stack([Z[e][self.idx[e]] * self.mask[e][:, None] for e in range(n_e)])
+        else:
+            # no n x 12 block per element: G_e from the factor's selected inverse
+            self.Z = None
+            Zb = self.chol.inverse_band()
+            G = np.zeros((n_e, n_s, n_s))
+            for e in range(n_e):
+                ok = np.flatnonzero(tab[e] >= 0)
+                r = tab[e][ok]
+                G[e][np.ix_(ok, ok)] = self.chol.inverse_entries(r[:, None], r[None, :], Zb)
+            self.G = G
         # padded operators for the coupled loop: vectors carry a dummy slot n (always 0)
         # that restrained support DOFs map to, so gathers and scatters need no masks
         pad = lambda X: sp.csr_matrix((X.tocoo().data, (X.tocoo().row, X.tocoo().col)), shape=(n + 1, n + 1))
         # [M C] acting on the stacked (hm, hc); just M when there is no damping
         self.undamped = self.C.nnz == 0 or not np.any(self.C.data)
         self.S = pad(self.M) if self.undamped else sp.hstack([pad(self.M), pad(self.C)]).tocsr()
-        if n <= DENSE_MAX:
+        self.S.sort_indices()
+        self.AS = None
+        if self._Ainv is not None:
+            # the legacy dense path: A0^{-1} [M C] once, the effective load's constant part
+            # is one dense matvec per step
             Ap = np.zeros((n + 1, n + 1))
             Ap[:n, :n] = self._Ainv
-            self.solve_padded = Ap.__matmul__
-            # A0^{-1} [M C] once: the effective load's constant part is then one dense
-            # matvec per step instead of a sparse one followed by a dense one
+            self._Ap = Ap
             self.AS = np.ascontiguousarray((self.S.T @ Ap.T).T)
-        else:
-            self.AS = None
 
-            def solve_padded(b, _lu=self._lu, _n=n):
-                y = np.zeros(_n + 1)
-                y[:_n] = _lu.solve(b[:_n])
-                return y
+    def solve_padded(self, b):
+        """``A0^{-1} b`` on a padded vector (n + 1; the dummy slot of the result is 0)."""
+        if self.AS is not None:
+            return self._Ap @ b
+        y = np.zeros(self.n + 1)
+        y[:self.n] = self._solve(b[:self.n])
+        return y
 
-            self.solve_padded = solve_padded
+    def apply_z(self, e, c):
+        """``Z_e c = A0^{-1} P_e c`` (padded, n + 1) for element ``e``'s support load ``c``."""
+        if self.Z is not None:
+            return self.Z[e] @ c
+        b = np.zeros(self.n + 1)
+        np.add.at(b, self.idx[e], c)
+        return self.solve_padded(b)
 
     def pad(self, v):
         """``v`` (n,) with the dummy slot appended (a new array)."""
@@ -305,7 +875,7 @@ class MovingNewmark:
         ye = np.append(y, 0.0)[idx]
         Ge = self.G[e]
         cap = np.eye(B.shape[0]) + B @ (Ge @ Um)
-        corr = self.Z[e][:self.n] @ (Um @ np.linalg.solve(cap, B @ ye))
+        corr = self.apply_z(e, Um @ np.linalg.solve(cap, B @ ye))[:self.n]
         q1 = y - corr
         a1_ = a0 * (q1 - q) - a2 * v - a3 * a
         v1 = v + a6 * a + a7 * a1_
@@ -480,12 +1050,20 @@ class CoupledSimulator:
         With ``moving_mass="effective"``: keep only the effective mass implicit ("mass",
         half the work per pass) or also the force's velocity and displacement Jacobians
         ("full").
+    solver : {"auto", "banded", "dense"}
+        How Newmark's constant matrix is solved (see :class:`MovingNewmark`). ``"banded"``
+        runs the whole step loop natively (banded Cholesky, Newmark update and the
+        compiled crane pass in one C loop; thesis and corrected couplings), linear in the
+        DOFs. ``"auto"`` (default) keeps the legacy dense inverse and the NumPy loop up to
+        :data:`DENSE_MAX` DOFs, which the golden trajectories pin bit for bit (their
+        ``delta_dot`` of the slow harmonic case sits at the round-off floor: one ulp moves
+        it by 1.5e-9 of its scale), and the native banded loop above.
     """
 
     def __init__(self, M, C, K, support, params: CraneParams, dt, *, rigid_cable=False, planar=False,
                  trolley="force", coupling="corrected", beta=0.25, gamma=0.5, tol=1e-10, max_iter=20,
                  output_dofs=(), output_names=(), F_ext=None, compile=True, moving_mass="effective",
-                 implicit="mass"):
+                 implicit="mass", solver="auto"):
         if coupling not in COUPLINGS:
             raise GantryError("unknown coupling", field="coupling", value=coupling,
                               expected=", ".join(COUPLINGS))
@@ -501,7 +1079,7 @@ class CoupledSimulator:
         self.crane_model = build_crane_model(support.field, rigid_cable=rigid_cable, planar=planar,
                                              trolley=trolley)
         cm = self.crane_model
-        self.nm = MovingNewmark(M, C, K, self.dt, support.dofs, beta, gamma)
+        self.nm = MovingNewmark(M, C, K, self.dt, support.dofs, beta, gamma, solver=solver)
         self.n = self.nm.n
         self.F_ext = np.zeros(self.n) if F_ext is None else np.asarray(F_ext, dtype=float)
         self.p_crane = cm.pack_params(params, np.zeros(cm.field.n_params))[:len(params.as_vector())]
@@ -529,7 +1107,7 @@ class CoupledSimulator:
         if hit is None:
             hit = self._build_pass()
             _PASS_CACHE[key] = hit
-        self._pass_fn, self._in_sizes, self._out_sizes, self._fused_fn = hit
+        self._pass_fn, self._in_sizes, self._out_sizes, self._fused_fn, self._pass_funs = hit
         self._rhs_fn = cm.crane_rhs
 
     def _build_pass(self):
@@ -652,7 +1230,8 @@ class CoupledSimulator:
         parts2[1] = G4b
         flat2 = ca.Function(f"gantry_fused_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts2)))])
         fused = native_vector(flat2, enabled=self.compile) if self.coupling == "corrected" else None
-        return native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused
+        return (native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused,
+                (flat, flat2))
 
     def static_state(self, x_T, xc0, u0=None):
         """Frame deflection under the crane at rest at ``x_T`` (fixed-point passes).
@@ -733,14 +1312,38 @@ class CoupledSimulator:
         rec = _CraneRecord(self, st, nst, energy)
         Ust9 = np.ascontiguousarray(Ustage.reshape(nst, 9))
         bar = _progress(progress, nst)
+        nat = st.native() if not energy else None
+        k = 0
         try:
-            for k in range(1, nst + 1):
-                st.step(k, Ust9[k - 1], Uin[k])
-                rec.add(k, st)
-                if k % st.check_every == 0 or k == nst:
-                    st.check(k, rec.crane)
+            if nat is not None:
+                # the native loop in chunks; a step it leaves to Python is taken by st.step
+                U9b, U1b, _, buf = nat.buffers(min(NATIVE_CHUNK, nst))
+                while k < nst:
+                    m = min(NATIVE_CHUNK, nst - k)
+                    U9b[:m] = Ust9[k:k + m]
+                    U1b[:m] = Uin[k + 1:k + 1 + m]
+                    done, why = st.advance(m)
+                    rec.add_rows(k + 1, buf[:done], st)
+                    k += done
+                    if why == "check":
+                        st.check(k, rec.crane)
+                    elif why == "python":
+                        k += 1
+                        st.step(k, Ust9[k - 1], Uin[k])
+                        rec.add(k, st)
+                        if not (np.isfinite(st.xc).all() and np.isfinite(st.X[0]).all()):
+                            st.check(k, rec.crane)
                     if bar is not None:
-                        bar.update(st.check_every)
+                        bar.update(done)
+                st.check(k, rec.crane)
+            else:
+                for k in range(1, nst + 1):
+                    st.step(k, Ust9[k - 1], Uin[k])
+                    rec.add(k, st)
+                    if k % st.check_every == 0 or k == nst:
+                        st.check(k, rec.crane)
+                        if bar is not None:
+                            bar.update(st.check_every)
         except SimulationError as exc:
             if exc.field != "x_T" or "left the top beam" not in str(exc):
                 raise
@@ -918,9 +1521,9 @@ class CoupledStepper:
         self.v_t0[0], self.v_h[0], v_dt[0], v_a0[0], v_a1[0] = 0.0, dt, dt, a0c, a1c
         self.G4 = v_G4.reshape(ns, 4).T  # column-major (4 x ns) view: G4[r] is row r
         self.oc = np.cumsum([0] + sim._out_sizes)
-        self.Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
         self.F_base = nm.pad(sim.F_ext)
-        self.yF = nm.solve_padded(self.F_base)
+        self.Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
+        self.yF = nm.solve_padded(self.F_base) if nm.AS is not None else None
         self.lo = [float(v) for v in sup.x_nodes_lo]
         self.hi = [float(v) for v in sup.x_nodes_hi]
         self.max_it = {"thesis": 1, "corrected": 2}.get(sim.coupling, sim.max_iter)
@@ -1021,13 +1624,18 @@ class CoupledStepper:
         # step; each pass adds the moving element through Z_e = A0^{-1} P_e only
         if self.structure_load is not None:
             self.F_base[:n] = sim.F_ext + np.asarray(self.structure_load(k * dt), dtype=float)
-            self.yF = nm.solve_padded(self.F_base)
-        H = self.Hm @ X[:3]
-        if nm.AS is not None:
+        if nm.AS is not None:  # the legacy dense path (the golden trajectories' arithmetic)
+            H = self.Hm @ X[:3]
+            if self.structure_load is not None:
+                self.yF = nm.solve_padded(self.F_base)
             y0 = self.yF + nm.AS @ H.ravel()[:nm.AS.shape[1]]
+            hm = H[0]
         else:
-            y0 = nm.solve_padded(self.F_base + nm.S @ H.ravel()[:nm.S.shape[1]])
-        r_a = -H[0]  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
+            a_ = nm.a
+            hm = a_[0] * X[0] + a_[2] * X[1] + a_[3] * X[2]
+            H = np.concatenate([hm, a_[1] * X[0] + a_[4] * X[1] + a_[5] * X[2]]) if not nm.undamped else hm
+            y0 = nm.solve_padded(self.F_base + nm.S @ H)
+        r_a = -hm  # a_new = a0 q1 - (a0 q + a2 v + a3 a)
         self.v_y0e[:] = y0[idx]
         xc_prev = q_prev = None
         done = False
@@ -1037,7 +1645,7 @@ class CoupledStepper:
             o = self.fused(self.vin)
             if self.lo[e] <= o[ix] < self.hi[e]:
                 xc1 = o[oc[0]:oc[1]].copy()
-                q1 = y0 + nm.Z[e] @ o[oc[3]:oc[4]]
+                q1 = y0 + nm.apply_z(e, o[oc[3]:oc[4]])
                 a_1 = a0c * q1 + r_a
                 e1, it, done = e, 1, True
         if not done:
@@ -1045,7 +1653,7 @@ class CoupledStepper:
                 self.G4[:] = X[:, idx]
                 o, e1 = self._crane_part(idx, y0, e, split)
                 xc1 = o[oc[0]:oc[1]].copy()
-                q1 = y0 + nm.Z[e1] @ o[oc[3]:oc[4]]
+                q1 = y0 + nm.apply_z(e1, o[oc[3]:oc[4]])
                 a_1 = a0c * q1 + r_a
                 if not self.iterated:
                     break
@@ -1071,6 +1679,64 @@ class CoupledStepper:
         self.xc, self.e = xc1, e1
         self.last = (o[oc[1] + self.ixd], o[oc[2]], o[oc[4]:oc[5]], it + 1)
 
+    def native(self):
+        """The native step loop of this run (:class:`_NativeLoop`), or None where it does
+        not apply (no compiler, the iterated coupling, a time-varying structure load, a
+        matrix that needed SuperLU)."""
+        nl = getattr(self, "_native", False)
+        if nl is not False:
+            return nl
+        sim, nl = self.sim, None
+        lib = _kernel() if sim.compile else None
+        if (lib is not None and sim.nm.chol is not None and sim.coupling in ("thesis", "corrected")
+                and self.structure_load is None and hasattr(self.fn, "inbuf")):
+            try:
+                nl = _NativeLoop(self, lib)
+            except (OSError, AttributeError, ValueError):
+                nl = None
+        self._native = nl
+        return nl
+
+    def advance(self, m, mode="u", drive=None, j0=0):
+        """Up to ``m`` steps in the native loop (see :class:`_NativeLoop`).
+
+        The inputs are read from, and the record rows written to, the loop's buffers
+        (``native().buffers(m)``: ``U9 (m, 9)``, ``U1 (m, 3)``, ``C3 (m, 3)``, ``rec``) from row ``j0``.
+
+        Parameters
+        ----------
+        m : int
+            Steps.
+        mode : {"u", "c"}
+            "u": plant inputs at the RK4 stages (``U9``) and at each step's end (``U1``);
+            "c": drive commands at the stages (``C3``), put through ``drive``'s law in C with
+            the trolley speed at each step's start.
+        drive : Drive, optional
+            The drive of mode "c".
+        j0 : int
+            First buffer row.
+
+        Returns
+        -------
+        tuple
+            ``(steps taken, reason)``: reason None when all ``m`` were taken, ``"python"``
+            when the next step is left to :meth:`step` (the trolley leaving the beam), or
+            ``"check"`` when the last step taken left a non-finite state or a swing angle
+            out of range (:meth:`check` reports it). Record rows hold the crane state,
+            ``x_T_ddot``, the drive force, the contact force and the frame outputs.
+        """
+        nl = self._native
+        nl.set_law(drive)
+        status = nl.run(m, mode, j0)
+        if status == 0:
+            done, why = m, None
+        elif status > 0:
+            done, why = status - 1, "python"
+        else:
+            done, why = -status, "check"
+        self.k += done
+        return done, why
+
     def check(self, k, crane_hist=None):
         """Stop on a non-finite state or a swing near the spherical singularity.
 
@@ -1087,6 +1753,172 @@ class CoupledStepper:
     def energy(self):
         """Total mechanical energy of frame and crane now [J]."""
         return self.sim._energy(self.X, self.xc, self.e)
+
+
+class _NativeLoop:
+    """The tables of the native step loop (``gk_run``) of one :class:`CoupledStepper`.
+
+    The C loop does per step what :meth:`CoupledStepper.step` does for the thesis and the
+    corrected couplings: the Newmark history terms, the constant part of the effective
+    load (a CSR product with ``[M C]``), one banded Cholesky solve, the compiled crane pass
+    (both passes fused; a node crossing takes the per-pass path with the split crane step),
+    ``q1 = y0 + Z_e c_e`` (or a second solve), the Newmark update and the record row. It
+    returns to Python for a step it cannot take (the trolley leaving the beam); the Python
+    step then reports it.
+    """
+
+    def __init__(self, st, lib):
+        sim, nm, sup = st.sim, st.sim.nm, st.sim.support
+        self.lib = lib
+        self.st = st
+        n = nm.n
+        keep = []  # every buffer the C side points to
+        ch = nm.chol
+
+        def arr(a, dtype=float):
+            a = np.ascontiguousarray(a, dtype=dtype)
+            keep.append(a)
+            return a
+
+        def fun_tables(fun):
+            path = _compiled.library(fun).result()
+            if path is None:
+                raise OSError("no native pass")
+            dl = ctypes.CDLL(str(path))
+            keep.append(dl)
+            f = getattr(dl, fun.name())
+            work = getattr(dl, f"{fun.name()}_work")
+            sz = [ctypes.c_longlong(0) for _ in range(4)]
+            work(*(ctypes.byref(x) for x in sz))
+            n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
+            out = arr(np.zeros(fun.nnz_out(0)))
+            argv = (ctypes.c_void_p * n_arg)()
+            resv = (ctypes.c_void_p * n_res)()
+            argv[0] = st.vin.ctypes.data
+            resv[0] = out.ctypes.data
+            iw, w = arr(np.zeros(n_iw, dtype=np.int64), np.int64), arr(np.zeros(n_w))
+            keep.extend([argv, resv])
+            return (ctypes.cast(f, ctypes.c_void_p).value, ctypes.addressof(argv), ctypes.addressof(resv),
+                    iw.ctypes.data, w.ctypes.data, out)
+
+        flat, flat2 = sim._pass_funs
+        fused = sim.coupling == "corrected"
+        fm = fun_tables(flat2 if fused else flat)
+        fp = fun_tables(flat)
+        self.out_main, self.out_pass = fm[5], fp[5]
+        self.xc = arr(st.xc)
+        self.y0, self.hm, self.hc, self.q1, self.b = (arr(np.zeros(n + 1)) for _ in range(5))
+        tab = nm.idx
+        self.outd = arr(sim.out_dofs, np.int32)
+        ns = sup.n_s
+        x_nodes = getattr(sup, "x_nodes", None)
+        S = nm.S
+        ptr = {
+            "L": ch.Le, "rp": ch.rp, "first": ch.first, "perm": ch.perm, "work": arr(np.zeros(n + 1)),
+            "Sp": arr(S.indptr, np.int32), "Si": arr(S.indices, np.int32), "Sx": arr(S.data),
+            "F": st.F_base, "X": st.X, "idx": arr(tab, np.int32),
+            "Z": arr(nm.Z) if nm.Z is not None else None,
+            "Gs": arr(np.stack([g.ravel(order="F") for g in nm.G])),
+            "PF": arr(self._params_table(sup)),
+            "lo": arr(sup.x_nodes_lo), "hi": arr(sup.x_nodes_hi),
+            "xn": arr(x_nodes if x_nodes is not None else np.zeros(1)), "vin": st.vin,
+            "fm": fm[0], "argm": fm[1], "resm": fm[2], "iwm": fm[3], "wm": fm[4], "outm": fm[5],
+            "fp": fp[0], "argp": fp[1], "resp": fp[2], "iwp": fp[3], "wp": fp[4], "outp": fp[5],
+            "outd": self.outd, "xc": self.xc, "y0": self.y0, "hm": self.hm, "hc": self.hc, "q1": self.q1,
+            "b": self.b, "iperm": arr(ch.iperm, np.int64),
+        }
+        if not (st.X.flags.c_contiguous and st.F_base.flags.c_contiguous):
+            raise ValueError("non-contiguous state")
+        P = (ctypes.c_void_p * len(_P))()
+        for i, k in enumerate(_P):
+            v = ptr[k]
+            P[i] = None if v is None else (v if isinstance(v, int) else v.ctypes.data)
+        cuts = np.cumsum([0] + sim._in_sizes)
+        oc = st.oc
+        cm = sim.crane_model
+        ints = {"n": n, "kd": ch.kd, "s_cols": S.shape[1], "ns": ns, "nxc": cm.n_xc, "ne": sup.n_elements,
+                "npf": sup.params(0).size,
+                "nnodes": 0 if x_nodes is None else len(x_nodes),
+                "o_xc": cuts[0], "o_G4": cuts[1], "o_y0e": cuts[2], "o_u0": cuts[3], "o_u1": cuts[4],
+                "o_pf0": cuts[5], "o_pf1": cuts[6], "o_Ge": cuts[7], "o_t0": cuts[10], "o_h": cuts[11],
+                "fused": int(fused), "passes": 2 if fused else 1,
+                "oc0": oc[0], "oc1": oc[1], "oc2": oc[2], "oc3": oc[3], "oc4": oc[4], "oc5": oc[5],
+                "ix": st.ix, "ixd": st.ixd, "iphi": -1 if st.iphi is None else st.iphi,
+                "nout": self.outd.size, "law": 0, "e": st.e, "loaded": -1, "hasz": int(nm.Z is not None),
+                "k": st.k, "every": st.check_every}
+        self.I = np.array([int(ints[k]) for k in _I], dtype=np.int64)
+        self.D = np.zeros(len(_D))
+        self.D[:8] = nm.a
+        self.D[_D.index("dt")] = sim.dt
+        self.D[_D.index("length")] = getattr(sup, "length", math.inf)
+        self.P = P
+        self._keep = keep
+        self.width = cm.n_xc + 5 + self.outd.size
+        self._ie, self._iloaded, self._ilaw, self._ik = _I.index("e"), _I.index("loaded"), _I.index("law"), _I.index("k")
+        self._passes = 2 if fused else 1
+        self._drive = False
+        self._cap = 0
+        self.buffers(16)
+        self._run = lib.gk_run
+        self._Pa, self._Ia, self._Da = ctypes.addressof(P), self.I.ctypes.data, self.D.ctypes.data
+
+    @staticmethod
+    def _params_table(sup):
+        npf = sup.params(0).size
+        PF = np.zeros((sup.n_elements, max(npf, 1)))
+        for e in range(sup.n_elements):
+            PF[e, :npf] = sup.params(e)
+        return PF
+
+    def set_law(self, drive):
+        """Apply ``drive``'s law to stage commands in C (None: the inputs are plant inputs)."""
+        if drive is self._drive:
+            return
+        self._drive = drive
+        if drive is None:
+            self.I[self._ilaw] = 0
+            return
+        self.I[self._ilaw] = {"force": 1, "acceleration": 2}.get(drive.kind, 3)
+        D = self.D
+        D[_D.index("fmax")] = getattr(drive, "f_max", math.inf)
+        D[_D.index("amax")] = getattr(drive, "a_max", math.inf)
+        D[_D.index("vmax")] = getattr(drive, "v_max", math.inf)
+        D[_D.index("tau")] = getattr(drive, "tau", 0.0)
+
+    def buffers(self, m):
+        """Input and record buffers for ``m`` steps: ``(U9 (m, 9), U1 (m, 3), C3 (m, 3), rec)``,
+        owned by the loop (their addresses are computed once)."""
+        if self._cap < m:
+            cap = max(m, 2 * self._cap, 16)
+            self._bufs = (np.zeros((cap, 9)), np.zeros((cap, 3)), np.zeros((cap, 3)), np.zeros((cap, self.width)))
+            self._addr = tuple(x.ctypes.data for x in self._bufs)
+            self._cap = cap
+        return self._bufs
+
+    def run(self, m, mode, j0=0):
+        """Up to ``m`` steps from row ``j0`` of the loop's buffers; returns the C status.
+
+        ``mode`` "u": plant inputs in ``U9, U1``; "c": drive commands in ``C3``.
+        """
+        st = self.st
+        I = self.I
+        self.xc[:] = st.xc
+        I[self._ie] = st.e
+        I[self._ik] = st.k
+        I[self._iloaded] = st.loaded
+        a9, a1, a3, ar = self._addr
+        if mode == "u":
+            u9, u1, c3 = a9 + 72 * j0, a1 + 24 * j0, None
+        else:
+            u9 = u1 = None
+            c3 = a3 + 24 * j0
+        status = self._run(self._Pa, self._Ia, self._Da, m, u9, u1, c3, ar + 8 * self.width * j0, self.width)
+        st.xc = self.xc.copy()
+        st.e = int(I[self._ie])
+        st.loaded = int(I[self._iloaded])
+        D = self.D
+        st.last = (float(D[14]), float(D[15]), D[16:19].copy(), self._passes)
+        return status
 
 
 class _CraneRecord:
@@ -1116,6 +1948,24 @@ class _CraneRecord:
         self.outs[k] = st.X[0, self.sim.out_dofs]
         if self.E is not None:
             self.E[k] = st.energy()
+
+    def add_rows(self, k0, R, st):
+        """Record the native loop's rows ``R`` as time levels ``k0, k0 + 1, ...``."""
+        m = R.shape[0]
+        if not m:
+            return
+        nxc = len(self.names)
+        sl = slice(k0, k0 + m)
+        if isinstance(self.col_sl, slice):
+            self.crane[sl, self.col_sl] = R[:, :nxc]
+        else:
+            for j, c in enumerate(self.col):
+                self.crane[sl, c] = R[:, j]
+        self.xdd[sl] = R[:, nxc]
+        self.drv[sl] = R[:, nxc + 1]
+        self.cf[sl] = R[:, nxc + 2:nxc + 5]
+        self.its[sl] = st.last[3]
+        self.outs[sl] = R[:, nxc + 5:]
 
     def run(self, time, upto=None, message=None):
         """The :class:`CraneRun` of the recorded histories (the first ``upto`` levels of a

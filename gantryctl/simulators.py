@@ -944,6 +944,10 @@ class FECrane(Simulator):
         Further frame nodes whose displacements are measured (``<label>_x`` ...).
     compile : bool, optional
         Compile the coupling pass natively.
+    solver : {"banded", "auto", "dense"}, optional
+        Newmark's solver (:class:`~gantryctl.coupled.MovingNewmark`): ``"banded"`` (default)
+        steps natively (banded Cholesky, Newmark update and the crane pass in one C loop,
+        n steps a call, the drive law in C); ``"dense"`` is the legacy NumPy loop.
 
     Notes
     -----
@@ -956,7 +960,7 @@ class FECrane(Simulator):
     kind = "full-fe"
 
     def __init__(self, frame, crane, dt, *, drive=None, flexibility="full", damping=0.0, coupling="corrected",
-                 planar=False, nodes=(), compile=True):
+                 planar=False, nodes=(), compile=True, solver="banded"):
         from .cases import frame_damping
         from .coupled import CoupledSimulator, TopBeamSupport
         from .fe.assemble import FEModel, assemble
@@ -986,7 +990,11 @@ class FECrane(Simulator):
         self.sim = CoupledSimulator(fem.Mff, C, fem.Kff, TopBeamSupport(fem), crane, dt,
                                     rigid_cable=self.rigid_cable, planar=planar, trolley=plant_mode(self.drive),
                                     coupling=coupling, output_dofs=fidx, output_names=self._node_names,
-                                    compile=compile)
+                                    compile=compile, solver=solver)
+        nxc, nout = len(self.sim.crane_model.crane_state_names), len(self._node_names)
+        # native record rows (xc, x_T_ddot, f_drive, contact (3), nodes) -> this simulator's rows
+        self._cols = np.r_[0:nxc + 2, nxc + 5:nxc + 5 + nout, nxc + 2:nxc + 5]
+        self._meas_idx = {}
         self.dt = self.sim.dt
         self.state_names = self.sim.crane_model.crane_state_names
         self._ixd = self.state_names.index("x_T_dot")
@@ -1091,6 +1099,9 @@ class FECrane(Simulator):
 
     def _steps(self, state, k0, n, fn, record):
         st = state.frame
+        nat = st.native()
+        if nat is not None:
+            return self._steps_native(state, st, nat, k0, n, fn)
         dt = self.dt
         rows = []
         c3 = (state.command,) * 3
@@ -1110,12 +1121,75 @@ class FECrane(Simulator):
                 st.check(k)
         return SimState((k0 + n) * dt, st.xc.copy(), frame=st, command=float(c3[2])), rows
 
+    def _rows_native(self, R, cmd):
+        """Recorded rows from the native loop's rows ``R`` and the commands ``cmd``."""
+        out = np.empty((R.shape[0], R.shape[1] + 1))
+        out[:, :-1] = R[:, self._cols]
+        out[:, -1] = cmd
+        return out
+
+    def _steps_native(self, state, st, nat, k0, n, fn):
+        """``n`` whole steps in the native loop (the drive law applied in C)."""
+        dt = self.dt
+        _, _, C3, buf = nat.buffers(n)
+        if n == 1:
+            t = k0 * dt
+            C3[0, 0], C3[0, 1], C3[0, 2] = fn(t + _EPS * dt), fn(t + 0.5 * dt), fn(t + dt - _EPS * dt)
+        else:
+            C3[:n] = _stage_values(fn, k0 * dt, n, dt).T
+        j = 0
+        while j < n:
+            done, why = st.advance(n - j, "c", self.drive, j)
+            j += done
+            if why == "check":
+                st.check(st.k)
+            elif why == "python":  # a step the native loop leaves to Python (the trolley leaving the beam)
+                k = k0 + j + 1
+                u9, u1, _ = self._stage_inputs(fn, (k - 1) * dt, dt, st.xc[self._ixd])
+                try:
+                    st.step(k, u9, u1)
+                except SimulationError as exc:
+                    if exc.field != "x_T" or "left the top beam" not in str(exc):
+                        raise
+                    rows = self._rows_native(buf[:j], C3[:j, 0])
+                    self._truncate_native(rows, k0)
+                    raise _Truncated(list(rows), f"the trolley reached the end of the top beam at t = {k * dt:.6g} s "
+                                                 f"(x_T = {float(exc.value):.4g} m, 0..{self.length:g} m)") from None
+                nx = len(st.xc)
+                buf[j, :nx] = st.xc
+                buf[j, nx:nx + 5] = (st.last[0], st.last[1], *st.last[2])
+                buf[j, nx + 5:] = st.X[0, self.sim.out_dofs]
+                j += 1
+        rows = self._rows_native(buf[:n], C3[:n, 0])
+        self._truncate_native(rows, k0)
+        return SimState((k0 + n) * dt, st.xc.copy(), frame=st, command=float(C3[n - 1, 2])), rows
+
+    def _truncate_native(self, rows, k0):
+        """Stop at the first recorded state with the trolley off ``[0, length]``."""
+        xT = rows[:, 0]
+        if rows.shape[0] == 1:
+            if 0.0 <= xT[0] <= self.length:
+                return
+        off = np.flatnonzero((xT < 0.0) | (xT > self.length))
+        if off.size:
+            i = int(off[0])
+            raise _Truncated(list(rows[:i]), f"the trolley reached the end of the top beam (x_T = {xT[i]:.4g} m, "
+                                             f"0..{self.length:g} m) at t = {(k0 + i + 1) * self.dt:.6g} s")
+
     def _partial(self, state, h, fn):
         raise GantryError("the full-FE simulator integrates on its time grid", field="t1", value=state.t + h,
                           expected=f"a multiple of dt = {self.dt} s")
 
     def _row_of(self, st, cmd):
-        return np.concatenate([st.xc, [st.last[0], st.last[1]], st.X[0, self.sim.out_dofs], st.last[2], [cmd]])
+        nx, no = len(st.xc), len(self._node_names)
+        row = np.empty(nx + no + 6)
+        row[:nx] = st.xc
+        row[nx] = st.last[0]
+        row[nx + 1] = st.last[1]
+        row[nx + 2:nx + 2 + no] = st.X[0].take(self.sim.out_dofs)
+        row[nx + 2 + no:nx + 5 + no] = st.last[2]
+        row[-1] = cmd
+        return row
 
     def _row(self, state):
         return self._row_of(state.frame, state.command)
@@ -1134,8 +1208,11 @@ class FECrane(Simulator):
         -------
         numpy.ndarray
         """
-        row = dict(zip(self.output_names, self._row(state)[:-1]))
-        return np.array([row[n] for n in names], dtype=float)
+        names = tuple(names)
+        idx = self._meas_idx.get(names)
+        if idx is None:
+            idx = self._meas_idx[names] = np.array([self.output_names.index(n) for n in names])
+        return self._row(state)[idx]
 
     def _outputs(self, R, cmd, energy):
         if energy:
