@@ -29,7 +29,7 @@ import scipy.sparse.linalg as spla
 from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit, stage_inputs
 from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_nonnegative, check_positive
-from .guards import check_run_size, check_static_sag
+from .guards import check_run_size, check_static_sag, check_swing_step
 from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
 from .fe.element import shape_functions
@@ -342,6 +342,8 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     if not rigid_cable and d0 <= -crane.l_p:
         raise GantryError("initial stretch makes the cable length non-positive", field="delta0", value=d0,
                           expected=f"> {-crane.l_p} m")
+    if drive.mode == "force":
+        check_swing_step(crane, dt, theta0, phi0)
     c0 = [xs, theta0] + ([] if planar else [phi0]) + ([] if rigid_cable else [d0])
     xc0 = np.array(c0 + [vs] + [0.0] * (len(c0) - 1))
     inputs = lambda t: (drive(t), 0.0, 0.0)  # noqa: E731
@@ -555,6 +557,7 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
     -------
     list of CraneRunSpec
     """
+    _check_table(sc, "scenario")
     _check_keys(sc, _CRANE_KEYS, "scenario")
     case = sc.get("case")
     if case not in ("I", "III"):

@@ -11,6 +11,9 @@ names the field, the value and the admissible range:
 * :func:`check_static_sag`: a crane far too heavy for its frame (static sag under the
   trolley beyond :data:`SAG_LIMIT` of the span: the small-displacement frame model no
   longer holds);
+* :func:`check_swing_step`: a free trolley much lighter than its payload swings through
+  the bottom in a short burst (time :func:`swing_crossing_time`) that a step sized by
+  RK4 stability alone does not resolve (energy errors of 30 % were found);
 * :func:`check_cable_tension` / :func:`slack_index`: the elastic cable going slack
   (tension ``k delta <= 0``: the spring model of the cable no longer holds);
 * :func:`check_result`: the hook for the simulators (finite results, cable tension);
@@ -27,7 +30,7 @@ import numpy as np
 from .errors import GantryError, SimulationError
 
 __all__ = ["SAG_LIMIT", "SLENDERNESS_MIN", "MEMORY_LIMIT_BYTES", "check_run_size", "check_frame_conditioning",
-           "static_sag", "check_static_sag", "slack_index", "check_cable_tension", "check_result", "check_output"]
+           "static_sag", "check_static_sag", "swing_crossing_time", "check_swing_step", "slack_index", "check_cable_tension", "check_result", "check_output"]
 
 #: Largest static sag under the trolley, as a fraction of the top-beam span [-]. Beyond
 #: it the linear (small-displacement) frame model and the crane's "level rail" are far
@@ -134,11 +137,17 @@ def static_sag(frame_or_fem, weight, positions=None):
     from .fe.assemble import FEModel, assemble, check_mechanism
     from .loads import TopBeam
 
+    try:
+        w = float(weight)
+    except (TypeError, ValueError):
+        w = math.nan
+    if not math.isfinite(w):
+        raise GantryError("the weight must be a finite force", field="weight", value=weight, expected="a finite N")
     fem = frame_or_fem if isinstance(frame_or_fem, FEModel) else assemble(frame_or_fem)
     top = TopBeam(fem.frame, fem.R)
     x = np.linspace(0.0, top.length, 21) if positions is None else np.atleast_1d(np.asarray(positions, float))
     k, Ng, _, _ = top.shape_functions(x)
-    P = np.array([0.0, -float(weight), 0.0])
+    P = np.array([0.0, -w, 0.0])
     F = np.zeros((fem.n_dofs, x.size))
     ed = fem.element_dofs[top.elements[k]]
     for j in range(x.size):
@@ -360,3 +369,68 @@ def check_output(path, *, field="--out", suffixes=None):
         raise GantryError("the existing file is not writable", field=field, value=str(path),
                           expected="a writable file name")
     return p
+
+
+def swing_crossing_time(crane, theta0, phi0=0.0):
+    """Time [s] the swing of a free trolley spends in its fast zone near the bottom.
+
+    With a free (force-driven) trolley the in-plane swing obeys, roughly,
+    ``theta'' ~ -(g / l) sin(theta) (m_T + m_p) / (m_T + m_p sin^2 theta)``: for
+    ``m_T << m_p`` it is slow at large angles and fast within ``|theta| < sqrt(m_T / m_p)``,
+    which the payload crosses at the rate ``theta_dot^2 = 2 g (1 - cos theta0 cos phi0)
+    (m_T + m_p) / (l m_T)`` (energy and zero horizontal momentum). The crossing time is
+    ``tau = m_T / sqrt(m_p (m_T + m_p)) * sqrt(l / (2 g (1 - cos theta0 cos phi0)))``.
+
+    Parameters
+    ----------
+    crane : CraneParams
+        Crane parameters.
+    theta0, phi0 : float
+        Initial swing [rad] (at rest).
+
+    Returns
+    -------
+    float
+        ``tau`` [s] (``inf`` without swing or gravity).
+    """
+    c = 1.0 - math.cos(theta0) * math.cos(phi0)
+    if c <= 0.0 or crane.g <= 0.0:
+        return math.inf
+    return crane.m_T / math.sqrt(crane.m_p * (crane.m_T + crane.m_p)) * math.sqrt(crane.l_p / (2.0 * crane.g * c))
+
+
+def check_swing_step(crane, dt, theta0, phi0=0.0, *, field="dt"):
+    """Refuse a time step that does not resolve a free trolley's swing through the bottom.
+
+    Measured (RK4, rigid frame, random cranes and swings up to 80 deg over two periods):
+    ``dt <= 0.05 tau`` keeps the energy to 5e-5 of ``m_p g l_p``, ``dt <= 0.5 tau`` to
+    2e-3; ``dt > tau`` is refused (30 % energy errors were seen at 10 tau).
+
+    Parameters
+    ----------
+    crane : CraneParams
+        Crane parameters.
+    dt : float
+        Time step [s].
+    theta0, phi0 : float
+        Initial swing [rad].
+    field : str, optional
+        Name of the step setting.
+
+    Returns
+    -------
+    float
+        ``tau`` [s].
+
+    Raises
+    ------
+    GantryError
+        With the crossing time and the largest step.
+    """
+    tau = swing_crossing_time(crane, theta0, phi0)
+    if dt > tau:
+        raise GantryError(f"time step too coarse for the swing: a trolley of {crane.m_T:g} kg under a {crane.m_p:g} kg "
+                          f"payload swings through the bottom in {tau:.3g} s", field=field, value=dt,
+                          expected=f"dt <= {tau:.3g} s (<= {0.05 * tau:.3g} s for energy to 5e-5), a heavier "
+                                   "trolley or a smaller swing")
+    return tau

@@ -801,7 +801,7 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     -------
     Scenario
     """
-    if "scenario" not in data:
+    if not isinstance(data, dict) or not isinstance(data.get("scenario"), dict):
         raise GantryError("missing [scenario] table", field="scenario", expected="a [scenario] table")
     s = data["scenario"]
     unknown = sorted(set(s) - _SCENARIO_KEYS)

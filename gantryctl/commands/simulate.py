@@ -18,7 +18,7 @@ from ..errors import GantryError
 from ..guards import check_output, slack_index
 from ..result import save_arrays
 from ..cases import crane_summary
-from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, save_results, scenario_case
+from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, scenario_case
 
 
 def add_arguments(p):
@@ -90,6 +90,25 @@ def _slack_truncated(run, crane):
                                iterations=run.iterations[:n], info=info)
 
 
+def _provenance(source, frame_model, args, **extra):
+    """The ``info`` entry of a saved file: version, inputs and their hashes, overrides (JSON)."""
+    from pathlib import Path
+
+    from .. import __version__
+    from ..result import _json_default, file_hash
+
+    info = {"gantryctl": __version__, "scenario_file": str(source), "dt_override": args.dt,
+            "t_end_override": args.t_end, "only": args.only}
+    if Path(str(source)).is_file():
+        info["scenario_hash"] = file_hash(source)
+    if frame_model is not None:
+        info["frame"] = frame_model.name
+        if Path(str(frame_model.source)).is_file():
+            info.update(model_file=str(frame_model.source), model_hash=file_hash(frame_model.source))
+    info.update(extra)
+    return np.array(json.dumps(info, default=_json_default))
+
+
 def _run_crane(args):
     scn = load_crane_scenario(args.scenario)
     runs = run_crane_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
@@ -113,6 +132,9 @@ def _run_crane(args):
             arrays[f"run{i}_contact_force"] = r.contact_force
         arrays["crane_names"] = np.array(runs[next(iter(runs))].CRANE_NAMES)
         arrays["frame_names"] = np.array(runs[next(iter(runs))].frame_names)
+        arrays["info"] = _provenance(scn.source, scn.frame_model, args,
+                                     runs={lab: {k: v for k, v in r.info.items() if k != "energy"}
+                                           for lab, r in runs.items()})
         save_arrays(args.out, arrays)
     if args.plot:
         from ..report import save_crane_figure
@@ -152,7 +174,8 @@ def _run_msd(args):
            "f_y_hz": float(peak_frequency(y, dt, fmax=20.0)),
            "max_abs_theta_deg": float(np.degrees(np.abs(r["theta"]).max())), "max_abs_y_m": float(np.abs(y).max())}
     if args.out:
-        save_arrays(args.out, {"time": r.time, "theta": r["theta"], "y": r["y"]})
+        save_arrays(args.out, {"time": r.time, "theta": r["theta"], "y": r["y"],
+                               "info": _provenance(source, None, args, summary=out)})
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -185,8 +208,12 @@ def run(args):
     results = run_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
                            only=args.only)
     summaries = [summarize(r) for r in results.values()]
-    if args.out:
-        save_results(args.out, results)
+    if args.out:  # save_results' layout (labels, <label>/...) plus the provenance
+        arrays = {"labels": np.array(list(results), dtype=str)}
+        for lab, res in results.items():
+            arrays.update(res.to_arrays(prefix=f"{lab}/"))
+        arrays["info"] = _provenance(scn.source, scn.frame_model, args)
+        save_arrays(args.out, arrays)
     if args.json:
         print(json.dumps({"scenario": scn.name, "source": scn.source, "frame": scn.frame_model.name,
                           "runs": summaries, "out": args.out}, indent=2))
