@@ -720,6 +720,8 @@ def load_msd_scenario(path):
     data, p = _read_toml(path)
     try:
         s = data.get("scenario", {})
+        if not isinstance(s, dict):
+            raise GantryError("missing [scenario] table", field="scenario", value=s, expected="a [scenario] table")
         allowed = {"name", "description", "case", "dt", "t_end", "theta0_deg", "y0", "msd", "force", "coupling", "notes"}
         bad = sorted(set(s) - allowed)
         if bad:
