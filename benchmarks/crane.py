@@ -8,7 +8,8 @@ payload. Baseline: OpenSeesPy's *moving-force-only* transient on the same mesh a
 for a trolley crossing the frame, with none of the crane dynamics.
 
 Also timed: the same crane on a rigid frame (monolithic RK4 rolled inside CasADi) and the
-thesis' single-pass coupling.
+thesis' single-pass coupling. Each round runs the three gantryctl variants and then
+OpenSees (A1 A2 A3 B, A1 A2 A3 B, ...); the speed-ups are the per-round ratios.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from gantryctl.fe.assemble import assemble  # noqa: E402
 from gantryctl.loads import TopBeam, equivalent_nodal_forces, weight_force  # noqa: E402
 
 from .moving_loads import _opensees, thesis_frame  # noqa: E402
-from .run import median_time, register  # noqa: E402
+from .run import median_time, paired_many, paired_times, register  # noqa: E402
 
 DT = 0.005
 STEPS = 8000
@@ -38,7 +39,7 @@ X0 = 1.0
 
 
 def _opensees_moving_force(fr, fem, x_path, steps):
-    """OpenSeesPy moving-force transient along the trolley path of the crane run [s]."""
+    """A zero-argument OpenSeesPy moving-force transient along the trolley path of the crane run."""
     osr = _opensees()
     top = TopBeam(fr, fem.R)
     t = DT * np.arange(steps + 1)
@@ -47,9 +48,7 @@ def _opensees_moving_force(fr, fem, x_path, steps):
     F = np.zeros((t.size, fem.n_dofs))
     np.add.at(F, (np.arange(t.size)[:, None], fem.element_dofs[top.elements[k]]), f)
     acc0 = fem.expand(spla.splu(fem.Mff.tocsc()).solve(F[0, fem.free]))
-    t0 = time.perf_counter()
-    osr.moving_force(fr, F, DT, acc0=acc0, out_node=fr.cp_node, system="BandGeneral")
-    return time.perf_counter() - t0
+    return lambda: osr.moving_force(fr, F, DT, acc0=acc0, out_node=fr.cp_node, system="BandGeneral")
 
 
 @register("crane_case3", "case III on the thesis frame, 40 s: coupled crane vs OpenSeesPy moving force")
@@ -70,17 +69,158 @@ def crane_case3(settings):
                                                       coupling=coupling, flexibility=flexibility, progress=False)
         return fn
 
-    times = {key: median_time(make(*key), reps) for key in (("corrected", "full"), ("thesis", "full"),
-                                                             ("corrected", "rigid"))}
-    x_path = runs[("corrected", "full")]["x_T"]
-    t_os = _opensees_moving_force(fr, fem, x_path, steps)
-    for (coupling, flex), t in times.items():
+    def make_native(coupling):
+        from gantryctl import FECrane, Initial
+
+        def fn():
+            # FECrane's native step loop (solver="banded"); built inside the timing like run_crane
+            sim = FECrane(fem, CRANE, DT, coupling=coupling)
+            res = sim.run(Initial(x_T=X0), t_end, inputs=DRIVE)
+            runs[(coupling, "native")] = {"theta": res.outputs[res.output_names.index("theta")],
+                                          "x_T": res.outputs[res.output_names.index("x_T")]}
+        return fn
+
+    keys = (("corrected", "full"), ("thesis", "full"), ("corrected", "rigid"))
+    make(*keys[0])()  # the trolley path for the baseline (and the compile, untimed)
+    ops = _opensees_moving_force(fr, fem, runs[keys[0]]["x_T"], steps)
+    # each round: the gantryctl runs, then OpenSees; ratios pair by pair
+    fns = {key: make(*key) for key in keys}
+    fns.update({(c, "native"): make_native(c) for c in ("corrected", "thesis")})
+    times = paired_many(fns, ops, reps)
+    labels = {"full": "case III full FE, {c} (legacy NumPy loop, dense inverse)",
+              "rigid": "case III rigid frame (CasADi RK4)",
+              "native": "case III full FE, {c} (native step loop, banded Cholesky)"}
+    for (coupling, flex), pt in times.items():
         r = runs[(coupling, flex)]
         rows.append({
-            "case": f"case III {flex} FE, {coupling}" if flex == "full" else "case III rigid frame (CasADi RK4)",
-            "dofs": fem.n_free, "steps": steps, "time_s": t, "baseline": "OpenSeesPy moving force",
-            "baseline_time_s": t_os,
-            "notes": f"{1e6 * t / steps:.0f} us/step; max |theta| {np.degrees(np.abs(r['theta']).max()):.2f} deg; "
+            "case": labels[flex].format(c=coupling),
+            "dofs": fem.n_free, "steps": steps, **pt.row(), "baseline": "OpenSeesPy moving force",
+            "notes": f"{1e6 * pt[0] / steps:.0f} us/step; max |theta| {np.degrees(np.abs(r['theta']).max()):.2f} deg; "
                      f"x_T end {r['x_T'][-1]:.2f} m",
         })
+    return rows
+
+
+@register("crane_native_scaling", "case III native coupled step (banded Cholesky in C) against the DOFs, 306..5526")
+def crane_native_scaling(settings):
+    """Rows: per-step cost of the native full-FE step loop on the refined thesis frame.
+
+    The top beam is refined 1x, 4x, 16x and 88x (306 to 5526 free DOFs); the trolley runs
+    the bang-bang move of ``crane_case3`` (corrected coupling, every node crossing split
+    in C). Timed: the stepping only (``FECrane.run`` from a prepared initial state); the
+    set-up (factor, selected inverse, static state) is in the notes. The baseline column
+    is the legacy NumPy loop on the same mesh where it is affordable (dense inverse up
+    to 600 DOFs, SuperLU above), timed alternately.
+    """
+    from gantryctl import FECrane, Initial
+
+    steps = 400 if settings.quick else 2000
+    t_end = steps * DT
+    reps = max(1, min(settings.repeats, 5))
+    rows = []
+    for refine in ((1, 4) if settings.quick else (1, 4, 16, 88)):
+        fem = assemble(thesis_frame(refine))
+        t0 = time.perf_counter()
+        sim = FECrane(fem, CRANE, DT)
+        st0 = sim.initial_state(Initial(x_T=X0))
+        t_setup = time.perf_counter() - t0
+        nat = st0.frame.native() is not None
+
+        def run_native(sim=sim):
+            sim.run(Initial(x_T=X0), t_end, inputs=DRIVE)
+
+        row = {"case": f"native coupled step, thesis frame x{refine}", "dofs": fem.n_free, "steps": steps}
+        if fem.n_free <= 1300:
+            ref = FECrane(fem, CRANE, DT, solver="auto" if fem.n_free <= 600 else "dense")
+            t_nat, t_ref = paired_times(run_native, lambda: ref.run(Initial(x_T=X0), t_end, inputs=DRIVE), reps)
+            row.update(time_s=t_nat, baseline="legacy NumPy loop (dense inverse / SuperLU)", baseline_time_s=t_ref)
+        else:
+            row.update(time_s=median_time(run_native, reps))
+        z = "Z_e kept" if sim.sim.nm.Z is not None else "no Z_e (second solve, selected inverse)"
+        row["notes"] = (f"{1e6 * row['time_s'] / steps:.1f} us/step, native={nat}, kd={sim.sim.nm.chol.kd}, {z}; "
+                        f"set-up {t_setup:.2f} s")
+        rows.append(row)
+    return rows
+
+
+@register("reduced_vs_scipy_compiled", "reduced 20-mode plant, 40 s: fixed-step native roll vs solve_ivp on the "
+                                       "same compiled equations")
+def reduced_vs_scipy_compiled(settings):
+    """Rows: gantryctl's reduced plant (parameters built in, compiled step looped in C) vs the
+    best SciPy run on the *same* compiled right-hand side (a native ctypes call with the
+    parameters built in), at equal accuracy.
+
+    Case III driven by a force (``benchmarks.linearize._scenario("force")``): 20 modes,
+    Rayleigh 0.5 %, Table 5.3 crane, 40 s. Accuracy: max relative error of theta and c_p
+    vertical on a 0.04 s grid against DOP853 at rtol 1e-12 on the compiled equations.
+    SciPy: ``solve_ivp`` DOP853 and RK45 at rtol 1e-6 .. 1e-10 (atol = 1e-3 rtol); for each
+    gantryctl setting the fastest SciPy run whose error is at or below gantryctl's is the
+    baseline (none: reported).
+    """
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    from gantryctl.compiled import native_vector
+    from gantryctl.io import load_model
+    from gantryctl.linearize import load_crane_params
+    from gantryctl.reduce import ReducedPlant, modal_basis
+
+    from .linearize import N_MODES, _errors, _scenario
+
+    crane = load_crane_params()
+    frame = load_model("thesis_frame").frame
+    plant = ReducedPlant(modal_basis(frame, N_MODES, rayleigh_zeta=0.005), crane, trolley="force")
+    x0, u0 = _scenario("force", plant)
+    T = 10.0 if settings.quick else 40.0
+    grid = 0.04
+    t_eval = np.arange(0.0, T + 1e-9, grid)
+    nx = plant.n_x
+    v = ca.SX.sym("v", nx + 1)
+    rhs = native_vector(ca.Function("reduced_rhs_p", [v], [plant.core.rhs(v[:nx], ca.vertcat(v[nx], 0, 0),
+                                                                        ca.DM(plant.p))]))
+    buf = np.zeros(nx + 1)
+
+    def f(t, x):
+        buf[:nx] = x
+        buf[nx] = u0(t)
+        return rhs(buf).copy()
+
+    def scipy_run(method, rtol):
+        t0 = time.perf_counter()
+        sol = solve_ivp(f, (0.0, T), x0, method=method, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
+        return sol.y.T, time.perf_counter() - t0, int(sol.nfev)
+
+    f(0.0, x0)
+    ref, t_ref, _ = scipy_run("DOP853", 1e-12)
+    scipy = []
+    for method in ("DOP853", "RK45"):
+        for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+            X, t, nfev = scipy_run(method, rtol)
+            scipy.append((max(_errors(plant, X, ref)), t, f"{method} rtol {rtol:g} ({nfev} evals)"))
+
+    def inputs(dt):
+        N = int(round(T / dt))
+        U = np.zeros((3, N))
+        U[0] = [u0(k * dt) for k in range(N)]
+        return U
+
+    rows = []
+    for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.005)), ("rk4", (0.002, 0.001))):
+        for dt in dts:
+            U = inputs(dt)
+            plant.simulate(x0, U[:, :10], dt=dt, method=method)  # compile (cached on disk)
+            X = plant.simulate(x0, U, dt=dt, method=method).states[::int(round(grid / dt))]
+            err = max(_errors(plant, X, ref))
+            t = median_time(lambda: plant.simulate(x0, U, dt=dt, method=method), settings.repeats)
+            ok = [s for s in scipy if s[0] <= err]
+            row = {"case": f"reduced {N_MODES} modes, {T:g} s, {method} dt={dt * 1e3:.3g} ms (native roll)",
+                   "dofs": nx, "time_s": t, "error": err, "steps": U.shape[1]}
+            if ok:
+                best = min(ok, key=lambda s: s[1])
+                row.update(baseline=f"solve_ivp {best[2]}, same compiled rhs", baseline_time_s=best[1],
+                           baseline_error=best[0],
+                           notes=f"error {err:.1e} vs SciPy {best[0]:.1e}")
+            else:
+                row["notes"] = f"error {err:.1e}: no SciPy run (DOP853/RK45, rtol >= 1e-10) this accurate"
+            rows.append(row)
     return rows

@@ -58,6 +58,8 @@ from .fe.assemble import FEModel, element_rotations, static_solve
 from .fe.element import shape_functions
 
 __all__ = [
+    "BandedCholesky",
+    "NativeRoll",
     "TopBeamSupport",
     "DirectSupport",
     "MovingNewmark",
@@ -297,6 +299,27 @@ static void apply_z(void** P, ci* I, int e, const double* c, double* q1) {
     }
 }
 
+/* n steps of a compiled one-step Function of the packed input (x, c, h): X[k] = f(X[k-1], C[k], h) */
+int gk_roll(void* fp, void* argv, void* resv, ci* iw, double* w, double* vin, const double* out, int nx, int nc,
+            int n, const double* x0, const double* C, double h, double* X) {
+    cfun f = (cfun)fp;
+    int k, j;
+    for (j = 0; j < nx; j++) vin[j] = x0[j];
+    for (k = 0; k < n; k++) {
+        for (j = 0; j < nc; j++) vin[nx + j] = C[(size_t)k * nc + j];
+        vin[nx + nc] = h;
+        if (f((const double**)argv, (double**)resv, iw, w, 0)) return 1 + k;
+        for (j = 0; j < nx; j++) { X[(size_t)k * nx + j] = out[j]; vin[j] = out[j]; }
+    }
+    return 0;
+}
+
+/* gk_roll with its tables: T = (f, argv, resv, iw, w, vin, out, x0, C, X), I = (nx, nc) */
+int gk_rollt(void** T, const ci* I, int n, double h) {
+    return gk_roll(T[0], T[1], T[2], (ci*)T[3], (double*)T[4], (double*)T[5], (const double*)T[6], (int)I[0],
+                   (int)I[1], n, (const double*)T[7], (const double*)T[8], h, (double*)T[9]);
+}
+
 /* status: 0 all steps done; 1 + j: step j (0-based) was not taken (the Python step must take it);
    -(1 + j): step j was taken and the state is non-finite or phi is out of range */
 int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const double* U1, const double* C3,
@@ -455,6 +478,11 @@ def _kernel():
                 lib.gk_run.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp, ctypes.c_int]
                 lib.gk_selinv.restype = ctypes.c_int
                 lib.gk_selinv.argtypes = [ctypes.c_int, ctypes.c_int, vp, vp]
+                lib.gk_roll.restype = ctypes.c_int
+                lib.gk_roll.argtypes = [vp, vp, vp, vp, vp, vp, vp, ctypes.c_int, ctypes.c_int, ctypes.c_int, vp, vp,
+                                        ctypes.c_double, vp]
+                lib.gk_rollt.restype = ctypes.c_int
+                lib.gk_rollt.argtypes = [vp, vp, ctypes.c_int, ctypes.c_double]
                 lib.gk_solve.restype = ctypes.c_int
                 lib.gk_solve.argtypes = [ctypes.c_int, vp, vp, vp, vp, vp, vp, vp]
         _KERNEL["lib"] = lib
@@ -467,6 +495,104 @@ _P = ("L first perm work Sp Si Sx F X idx Z Gs PF lo hi xn vin fm argm resm iwm 
 _I = ("n kd s_cols ns nxc ne npf nnodes o_xc o_G4 o_y0e o_u0 o_u1 o_pf0 o_pf1 o_Ge o_t0 o_h fused passes "
       "oc0 oc1 oc2 oc3 oc4 oc5 ix ixd iphi nout law e loaded hasz k every").split()
 _D = "a0 a1 a2 a3 a4 a5 a6 a7 dt length fmax amax vmax tau last0 last1 cf0 cf1 cf2".split()
+
+
+class NativeRoll:
+    """``n`` fixed steps of a compiled one-step Function in one native call, for any ``n``.
+
+    ``step(x, c, h) -> x_next`` (dense column vectors ``x`` and ``c``, scalar ``h``) is
+    packed into one input vector, compiled once (cached on disk by
+    :mod:`gantryctl.compiled`) and looped over in C (``gk_roll``): a sample of a
+    controller costs one ctypes call, whatever its number of steps, and no CasADi
+    interpretation.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        The one-step Function.
+    name : str
+        Name of the compiled Function (a C identifier).
+    """
+
+    def __init__(self, step, name):
+        self.nx, self.nc = step.size1_in(0), step.size1_in(1)
+        xs = ca.MX.sym("vin", self.nx + self.nc + 1)
+        self.fun = ca.Function(name, [xs], [step(xs[:self.nx], xs[self.nx:self.nx + self.nc], xs[-1])])
+        self._lib = _kernel()
+        self._fut = _compiled.library(self.fun) if self._lib is not None else None
+        self._tables = None
+
+    def _bind(self):
+        path = self._fut.result() if self._fut is not None else None
+        if path is None:
+            self._tables = False
+            return
+        dl = ctypes.CDLL(str(path))
+        f = getattr(dl, self.fun.name())
+        work = getattr(dl, f"{self.fun.name()}_work")
+        sz = [ctypes.c_longlong(0) for _ in range(4)]
+        work(*(ctypes.byref(x) for x in sz))
+        n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
+        vin, out = np.zeros(self.nx + self.nc + 1), np.zeros(self.nx)
+        argv, resv = (ctypes.c_void_p * n_arg)(), (ctypes.c_void_p * n_res)()
+        argv[0], resv[0] = vin.ctypes.data, out.ctypes.data
+        iw, w = np.zeros(n_iw, dtype=np.int64), np.zeros(n_w)
+        self._keep = (dl, vin, out, argv, resv, iw, w)
+        self._x0 = np.zeros(self.nx)
+        self._I = np.array([self.nx, self.nc], dtype=np.int64)
+        self._T = (ctypes.c_void_p * 10)(ctypes.cast(f, ctypes.c_void_p).value, ctypes.addressof(argv),
+                                         ctypes.addressof(resv), iw.ctypes.data, w.ctypes.data, vin.ctypes.data,
+                                         out.ctypes.data, self._x0.ctypes.data, None, None)
+        self._Ta, self._Ia = ctypes.addressof(self._T), self._I.ctypes.data
+        self._grow(16)
+        self._tables = True
+
+    def _grow(self, n):
+        self._X = np.zeros((n, self.nx))
+        self._C = np.zeros((n, self.nc))
+        self._T[8], self._T[9] = self._C.ctypes.data, self._X.ctypes.data
+
+    @property
+    def native(self):
+        """True when the compiled loop is available (else :meth:`__call__` interprets)."""
+        if self._tables is None:
+            self._bind()
+        return self._tables is not False
+
+    def __call__(self, x0, C, h):
+        """States after each of the ``n`` steps, shape ``(n, nx)``.
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (nx,)
+            Start state.
+        C : ndarray, shape (nc, n)
+            Inputs of each step.
+        h : float
+            Step length [s].
+
+        Returns
+        -------
+        ndarray
+            A view of the roll's own buffer (copy what you keep).
+        """
+        n = C.shape[1]
+        if not self.native:
+            X = np.zeros((n, self.nx))
+            x = np.asarray(x0, dtype=float).ravel()
+            for k in range(n):
+                x = np.asarray(self.fun(np.concatenate([x, C[:, k], [h]]))).ravel()
+                X[k] = x
+            return X
+        if self._X.shape[0] < n:
+            self._grow(max(n, 2 * self._X.shape[0]))
+        self._C[:n] = C.T
+        self._x0[:] = x0
+        status = self._lib.gk_rollt(self._Ta, self._Ia, n, h)
+        if status:
+            raise SimulationError("the compiled step failed", field="state", value=f"step {status - 1}",
+                                  expected="finite states")
+        return self._X[:n]
 
 
 class BandedCholesky:

@@ -833,6 +833,33 @@ class _Core:
             self._integrators[key] = fun
             return fun
 
+    def native_roll(self, method, p, substeps=1):
+        """The step ``(x, u, dt) -> x_next`` with the parameters ``p`` built in, compiled and
+        looped natively (:class:`~gantryctl.coupled.NativeRoll`), or None without a compiler.
+
+        Cached for the last few ``p``; the library itself is cached on disk.
+        """
+        from .coupled import NativeRoll
+
+        pv = np.ascontiguousarray(p, dtype=float).ravel()
+        key = ("native_roll", method, int(substeps), pv.tobytes())
+        with self._lock:
+            cache = self._integrators.setdefault("native_roll", {})
+            roll = cache.get(key)
+            if roll is None:
+                step = self.step(method, False)
+                x, u, h = ca.MX.sym("x", self.n_x), ca.MX.sym("u", 3), ca.MX.sym("dt")
+                xk = x
+                for _ in range(int(substeps)):
+                    xk = step(xk, u, ca.DM(pv), h / substeps)
+                roll = NativeRoll(ca.Function("reduced_step_p", [x, u, h], [xk]),
+                                  f"gantry_reduced_{self.n}_{self.ne}_{method}")
+                roll = roll if roll.native else False
+                if len(cache) >= 8:
+                    cache.pop(next(iter(cache)))
+                cache[key] = roll
+        return roll or None
+
     def integrator_fixed_p(self, n_steps, substeps, jit, method, p):
         """``(x0, U, dt) -> X`` like :meth:`integrator` with the parameters ``p`` built in.
 
@@ -1485,7 +1512,7 @@ class ReducedPlant:
         return self.core.integrator(n, m, jit, method)
 
     def simulate(self, x0, U, *, dt, substeps=1, chunk=1000, jit=False, method="rk4", check_beam=True,
-                 check_dt=True, crane=None):
+                 check_dt=True, crane=None, native=True):
         """Integrate the nonlinear plant with inputs held over each sample (fixed step).
 
         Parameters
@@ -1513,6 +1540,12 @@ class ReducedPlant:
             linearized at ``x0`` (frame modes, static correction vectors, cable).
         crane : CraneParams, optional
             Override the crane parameters.
+        native : bool, optional
+            Run the steps in compiled code: the step with the parameters built in,
+            compiled once (cached on disk) and looped in C, one call per chunk
+            (:class:`~gantryctl.coupled.NativeRoll`); False, or no C compiler, runs the
+            ``mapaccum`` integrator in CasADi's virtual machine (``jit`` then compiles its
+            right-hand side).
 
         Returns
         -------
@@ -1549,9 +1582,13 @@ class ReducedPlant:
         X[0] = x0
         k = 0
         xk = x0
+        roll = self.core.native_roll(method, p, substeps) if native else None
         while k < N:
             m = min(chunk, N - k)
-            Xc = np.asarray(self.core.integrator_fixed_p(m, substeps, jit, method, p)(xk, U[:, k:k + m], dt))
+            if roll is not None:
+                Xc = roll(xk, U[:, k:k + m], dt).T.copy()
+            else:
+                Xc = np.asarray(self.core.integrator_fixed_p(m, substeps, jit, method, p)(xk, U[:, k:k + m], dt))
             X[k + 1:k + 1 + m] = Xc.T
             xk = Xc[:, -1]
             if not np.all(np.isfinite(xk)):

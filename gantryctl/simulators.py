@@ -287,17 +287,34 @@ class Simulator(abc.ABC):
         info.update(sample_time=Ts, sensors=list(names), noise={k: float(v) for k, v in (noise or {}).items()},
                     seed=seed, controller=type(controller).__name__)
         n_samples = int(math.ceil(t_end / Ts - _EPS))
+        dt = self.dt
+        # a sample time on the time grid from a state on it: each sample is ``kk`` whole steps
+        # with the command held (no splitting), taken by the simulator's fast held-input path
+        kk = int(round(Ts / dt))
+        on_grid = (kk >= 1 and abs(Ts / dt - kk) <= _EPS * max(kk, 1) and state.pending is None
+                   and abs(state.t / dt - round(state.t / dt)) <= _EPS)
+        k_start = int(round(state.t / dt))
+        noisy = bool(sigma.any())
+        measure, check = self.measure, self._check_command
         for j in range(n_samples):
             t = j * Ts
-            y = self.measure(state, names)
-            if sigma.any():
+            y = measure(state, names)
+            if noisy:
                 y = y + sigma * rng.standard_normal(y.size)
-            u = self._check_command(controller(t, y), t)
+            u = controller(t, y)
+            u = u if type(u) is float and math.isfinite(u) else check(u, t)
             if j == 0:
                 state = rec.start(self._prepare(state, u))
-            state, rows = self._segment(state, min((j + 1) * Ts, t_end), lambda tt, u=u: u, record=True)
+            if on_grid and (k_start + (j + 1) * kk) * dt <= t_end * (1 + _EPS):
+                state, rows = self._steps_held(state, k_start + j * kk, kk, u)
+            else:
+                state, rows = self._segment(state, min((j + 1) * Ts, t_end), lambda tt, u=u: u, record=True)
             rec.add(rows)
         return state
+
+    def _steps_held(self, state, k0, n, u):
+        """``n`` whole steps from grid index ``k0`` with the command ``u`` held (recorded)."""
+        return self._steps(state, k0, n, lambda t: u, True)
 
     def _check_sample_time(self, Ts):
         """Subclasses that cannot split steps refuse sample times off the grid."""
@@ -374,30 +391,49 @@ class Simulator(abc.ABC):
         L = self.length
         if L is None:
             return None
+        if X.shape[0] == 1:
+            return None if -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9) else 0
         xT = X[:, 0]
         off = np.flatnonzero((xT < -1e-9 * L) | (xT > L * (1 + 1e-9)))
         return int(off[0]) if off.size else None
+
+    def _native_roll(self):
+        """The compiled roll of :meth:`_roll_step` (:class:`~gantryctl.coupled.NativeRoll`), or None."""
+        nr = getattr(self, "_nroll", None)
+        if nr is None:
+            from .coupled import NativeRoll
+
+            nr = NativeRoll(self._roll_step(), f"gantry_{self.kind}_step") if self.compile else False
+            self._nroll = nr = nr if nr and nr.native else False
+        return nr or None
+
+    def _roll_step(self):
+        """The one-step Function ``(x, c, h) -> x_next`` the rolled steps repeat."""
+        return self._step_function()
 
     def _roll_rows(self, roll, x, C, k0, n, cmd_row):
         """Rows of ``n`` rolled steps from grid index ``k0`` (chunks of 1000 steps)."""
         dt = self.dt
         rows = []
         k = 0
+        nr = self._native_roll()
         while k < n:
             m = min(1000, n - k)
-            X = np.asarray(roll(m)(x, C[:, k:k + m], dt)).T
-            if not np.all(np.isfinite(X)):
+            X = nr(x, C[:, k:k + m], dt) if nr is not None else np.asarray(roll(m)(x, C[:, k:k + m], dt)).T
+            if not np.isfinite(X).all():
                 i = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
                 raise SimulationError("the state became non-finite", field="state",
                                       value=f"t = {(k0 + k + i + 1) * dt:.6g} s", expected="finite states")
-            R = np.column_stack([X, cmd_row[k:k + m]])
+            R = np.empty((m, X.shape[1] + 1))
+            R[:, :-1] = X
+            R[:, -1] = cmd_row[k:k + m]
             i = self._first_off_beam(X)
             if i is not None:
                 raise _Truncated([*rows, *R[:i]], f"the trolley reached the end of the top beam "
                                                   f"(x_T = {X[i, 0]:.4g} m, 0..{self.length:g} m) at "
                                                   f"t = {(k0 + k + i + 1) * dt:.6g} s")
             rows.extend(R)
-            x = X[-1]
+            x = R[-1, :-1]
             k += m
         return x, rows
 
@@ -518,11 +554,14 @@ class RigidCrane(Simulator):
         Inextensible cable.
     length : float, optional
         Top-beam length [m]: a run stops (truncated) when the trolley leaves ``[0, length]``.
+    compile : bool, optional
+        Roll the steps between samples in compiled code (one native call a sample, any
+        number of steps; cached on disk). False keeps CasADi's interpreted ``mapaccum``.
     """
 
     kind = "rigid"
 
-    def __init__(self, crane, dt, *, drive=None, planar=False, rigid_cable=False, length=None):
+    def __init__(self, crane, dt, *, drive=None, planar=False, rigid_cable=False, length=None, compile=True):
         if not isinstance(crane, CraneParams):
             raise GantryError("must be a CraneParams", field="crane", value=type(crane).__name__)
         self.crane = crane
@@ -536,6 +575,7 @@ class RigidCrane(Simulator):
             raise GantryError("time step too large for RK4 on the crane's fastest mode", field="dt", value=self.dt,
                               expected=f"dt <= {lim:.4g} s for these crane parameters")
         self.planar, self.rigid_cable = bool(planar), bool(rigid_cable)
+        self.compile = bool(compile)
         self.length = None if length is None else check_positive("length", length, unit="m")
         self.model = build_crane_model(rigid_field(), rigid_cable=rigid_cable, planar=planar, trolley=mode)
         cm = self.model
@@ -622,6 +662,13 @@ class RigidCrane(Simulator):
         new.command = float(C[2, -1])
         return new, rows
 
+    def _steps_held(self, state, k0, n, u):
+        C = np.full((3, n), u)
+        x, rows = self._roll_rows(self._roll, state.x, C, k0, n, C[0])
+        new = SimState((k0 + n) * self.dt, x.copy())
+        new.command = u
+        return new, rows
+
     def _partial(self, state, h, fn):
         t = state.t
         c = np.array([fn(t + _EPS * h), fn(t + 0.5 * h), fn(t + h - _EPS * h)])
@@ -706,7 +753,11 @@ class ReducedCrane(Simulator):
     method : {"rk4", "dop853"}, optional
         Fixed-step method.
     jit : bool, optional
-        JIT-compile the right-hand side.
+        JIT-compile the right-hand side (of the interpreted path).
+    compile : bool, optional
+        Roll the steps between samples in compiled code (the whole step with the
+        parameters built in, one native call a sample for any number of steps; cached
+        on disk). False keeps CasADi's interpreted ``mapaccum``.
 
     Notes
     -----
@@ -716,7 +767,7 @@ class ReducedCrane(Simulator):
 
     kind = "reduced"
 
-    def __init__(self, plant, dt, *, drive=None, method="rk4", jit=False):
+    def __init__(self, plant, dt, *, drive=None, method="rk4", jit=False, compile=True):
         from .reduce import ReducedPlant
 
         if not isinstance(plant, ReducedPlant):
@@ -729,7 +780,8 @@ class ReducedCrane(Simulator):
                               value=self.drive.kind,
                               expected=f"a plant built with trolley={plant_mode(self.drive)!r}")
         self.dt = check_positive("dt", dt, unit="s")
-        self.method, self.jit = method, bool(jit)
+        self.method, self.jit, self.compile = method, bool(jit), bool(compile)
+        self._state_idx = {}
         self.length = plant.basis.length if plant.basis is not None else None
         self.state_names = plant.state_names
         self._ixd = plant.n_q
@@ -797,6 +849,12 @@ class ReducedCrane(Simulator):
         -------
         numpy.ndarray
         """
+        idx = self._state_idx.get(tuple(names)) if isinstance(names, tuple) else None
+        if idx is None and isinstance(names, tuple):
+            idx = self._state_idx[names] = (np.array([self.state_names.index(n) for n in names])
+                                            if all(n in self.state_names for n in names) else False)
+        if idx is not None and idx is not False:  # states measured directly: no output evaluation
+            return state.x[idx]
         y = dict(zip(self._meas.output_names, self._meas.outputs_of(state.x)))
         out = []
         for n in names:
@@ -818,6 +876,14 @@ class ReducedCrane(Simulator):
             self._step1 = ca.Function("reduced_drive_step", [x, c, h], [step(x, u, ca.DM(self.plant.p), h)])
         return self._step1
 
+    def _roll_step(self):
+        # the interpreted path's JIT right-hand side cannot be generated as C: build the
+        # compiled roll from the plain step (compiling it natively does what JIT did)
+        step = self.plant.core.step(self.method, False)
+        x, c, h = ca.MX.sym("x", self.plant.n_x), ca.MX.sym("c"), ca.MX.sym("h")
+        u = ca.vertcat(drive_law(self.drive, c, x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax), 0, 0)
+        return ca.Function("reduced_drive_step_c", [x, c, h], [step(x, u, ca.DM(self.plant.p), h)])
+
     def _roll(self, n):
         fun = self._rolls.get(n)
         if fun is None:
@@ -835,6 +901,13 @@ class ReducedCrane(Simulator):
         x, rows = self._roll_rows(self._roll, state.x, C, k0, n, C[0])
         new = SimState((k0 + n) * dt, x.copy())
         new.command = float(C[0, -1])
+        return new, rows
+
+    def _steps_held(self, state, k0, n, u):
+        C = np.full((1, n), u)
+        x, rows = self._roll_rows(self._roll, state.x, C, k0, n, C[0])
+        new = SimState((k0 + n) * self.dt, x.copy())
+        new.command = u
         return new, rows
 
     def _partial(self, state, h, fn):
@@ -1128,11 +1201,22 @@ class FECrane(Simulator):
         out[:, -1] = cmd
         return out
 
-    def _steps_native(self, state, st, nat, k0, n, fn):
-        """``n`` whole steps in the native loop (the drive law applied in C)."""
+    def _steps_held(self, state, k0, n, u):
+        st = state.frame
+        nat = st.native()
+        if nat is None:
+            return self._steps(state, k0, n, lambda t: u, True)
+        return self._steps_native(state, st, nat, k0, n, None, u)
+
+    def _steps_native(self, state, st, nat, k0, n, fn, held=None):
+        """``n`` whole steps in the native loop (the drive law applied in C); ``held``: the
+        command held over them instead of ``fn``."""
         dt = self.dt
         _, _, C3, buf = nat.buffers(n)
-        if n == 1:
+        if held is not None:
+            C3[:n] = held
+            fn = lambda t: held  # noqa: E731 (the Python fallback step)
+        elif n == 1:
             t = k0 * dt
             C3[0, 0], C3[0, 1], C3[0, 2] = fn(t + _EPS * dt), fn(t + 0.5 * dt), fn(t + dt - _EPS * dt)
         else:

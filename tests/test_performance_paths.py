@@ -159,3 +159,41 @@ def test_fe_simulator_native_steps_open_and_closed_loop(frame):
         # the replayed command is the open-loop input: the same run to round-off
         assert np.max(np.abs(cl.outputs - open_nat.outputs)) == 0.0
         assert np.array_equal(cl.inputs, open_nat.inputs)
+
+
+def test_rolled_simulators_compiled_equal_interpreted(frame):
+    from gantryctl import ReducedCrane, ReducedPlant, RigidCrane, modal_basis
+
+    crane = CraneParams(m_T=50.0, m_p=200.0, l_p=1.0, k=2.5e5)
+
+    class Pulse:
+        switch_times = (0.5, 1.0)
+
+        def __call__(self, t):
+            return 300.0 if t < 0.5 else (-300.0 if t < 1.0 else 0.0)
+
+    class Feedback:
+        inputs = ("f_x",)
+        sensors = ("x_T", "theta", "x_T_dot")
+        sample_time = 0.01
+
+        def __call__(self, t, y):
+            return float(-200.0 * (y[0] - 3.0) - 400.0 * y[2] + 50.0 * y[1])
+
+    ini = Initial(x_T=2.0, theta=math.radians(3))
+    plant = ReducedPlant(modal_basis(frame, 6), crane)
+    pairs = [(RigidCrane(crane, 0.005, length=12.0), RigidCrane(crane, 0.005, length=12.0, compile=False)),
+             (ReducedCrane(plant, 0.002), ReducedCrane(plant, 0.002, compile=False))]
+    for fast, ref in pairs:
+        assert fast._native_roll() is not None and ref._native_roll() is None
+        a, b = fast.run(ini, 1.5, inputs=Pulse()), ref.run(ini, 1.5, inputs=Pulse())
+        assert _rel(a.states, b.states) < 1e-12
+        a, b = fast.run(ini, 1.5, controller=Feedback()), ref.run(ini, 1.5, controller=Feedback())
+        assert _rel(a.states, b.states) < 1e-12
+        assert _rel(a.inputs, b.inputs) < 1e-12
+    # the reduced simulator reads state sensors from the state: the plant's outputs agree
+    red = pairs[1][0]
+    st = red.advance(red.initial_state(ini), 0.2, 100.0)
+    names = ("x_T", "theta", "x_T_dot", "theta_dot")
+    full = dict(zip(red._meas.output_names, red._meas.outputs_of(st.x)))
+    assert np.allclose(red.measure(st, names), [full[n] for n in names], rtol=0, atol=1e-15)
