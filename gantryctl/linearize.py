@@ -574,14 +574,17 @@ class PlantFamily:
         Parameters
         ----------
         path : str or pathlib.Path
-            File name.
+            File name ending in ``.npz`` (written atomically).
         """
-        np.savez(path, s=self.s, A=self.A, B=self.B, C=self.C, D=self.D,
-                 x0=np.array([op.x for op in self.operating_points]),
-                 u0=np.array([op.u for op in self.operating_points]),
-                 trim_force=np.array([op.trim_force for op in self.operating_points]),
-                 state_names=np.array(self.state_names), input_names=np.array(self.input_names),
-                 output_names=np.array(self.output_names))
+        from .result import check_writable, save_arrays
+
+        p = check_writable(path, field="path", suffixes=(".npz",))
+        save_arrays(p, dict(s=self.s, A=self.A, B=self.B, C=self.C, D=self.D,
+                            x0=np.array([op.x for op in self.operating_points]),
+                            u0=np.array([op.u for op in self.operating_points]),
+                            trim_force=np.array([op.trim_force for op in self.operating_points]),
+                            state_names=np.array(self.state_names), input_names=np.array(self.input_names),
+                            output_names=np.array(self.output_names)))
 
 
 def plant_family(plant, s_grid, *, crane=None, trim=True):
