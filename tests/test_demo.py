@@ -12,6 +12,9 @@ import contextlib
 import io
 import json
 import math
+import os
+import subprocess
+import sys
 from html.parser import HTMLParser
 
 import pytest
@@ -75,8 +78,11 @@ def _run(argv):
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     d = tmp_path_factory.mktemp("demo") / "gantryctl-report"
-    rc, out, err = _run(["demo", "--short", "--json", "--out", str(d)])
-    assert rc == 0, err
+    # in its own process, as a user runs it (the benchmark's worker pool stays out of pytest)
+    p = subprocess.run([sys.executable, "-m", "gantryctl.cli", "demo", "--short", "--json", "--out", str(d)],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert p.returncode == 0, p.stderr
+    out, err = p.stdout, p.stderr
     data = json.loads(out)
     page = _Page()
     page.feed((d / "index.html").read_text(encoding="utf-8"))

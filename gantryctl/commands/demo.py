@@ -13,8 +13,8 @@
 Writes ``gantryctl-report/index.html`` (``--out DIR``; self-contained, figures embedded)
 with PNG and SVG figures and the runs as ``results/*.npz`` (for ``gantryctl report``), and
 prints the one-screen summary (``--json``: the summary numbers as JSON, the numbers the
-report shows). ``--short`` runs short simulations, the first three benchmark designs on the
-rigid crane only, and writes PNG figures only (no SVG). Every number comes from a result object; the crane parameters from
+report shows). ``--short`` runs short simulations, the benchmark on the rigid crane only, and writes
+PNG figures only (no SVG). Every number comes from a result object; the crane parameters from
 ``models/cranes/crane_thesis.toml`` (``load_crane_params``).
 """
 
@@ -42,7 +42,7 @@ def add_arguments(p):
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"report directory (default ./{DEFAULT_OUT}; created if needed)")
     p.add_argument("--short", "--quick", dest="short", action="store_true",
-                   help="short simulations, three benchmark designs on the rigid crane, PNG only (tests, a first look)")
+                   help="short simulations, the benchmark on the rigid crane only, PNG only (tests, a first look)")
     p.add_argument("--json", action="store_true", help="print the summary numbers as JSON instead of the text")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
 
@@ -287,13 +287,13 @@ def _benchmark(art, short):
     design = importlib.import_module("gantryctl.design")
     if not all(hasattr(design, n) for n in ("load_benchmark", "run_benchmark", "with_overrides")):
         return {"skipped": "gantryctl.design has no load_benchmark / run_benchmark: the benchmark is left out"}
-    bench = design.load_benchmark("benchmark")
-    # every transfer of the benchmark has ended by ~12 s: 15 s runs keep the demo short; the
-    # thesis' 30 s runs are `gantryctl design benchmark`. --short: the first three designs on
-    # the rigid plant only (the flexible runs are the long part)
-    bench = design.with_overrides(bench, {"t_end": 12.0 if short else 15.0})
-    if short:
-        bench = dataclasses.replace(bench, designs=bench.designs[:3])
+    full = design.load_benchmark("benchmark")
+    # the thesis' comparison (Table 6.4): ZVDD, PID and FLC with the thesis' own settings, on
+    # the rigid and the flexible crane; every transfer has ended by ~12 s, so 15 s runs. The
+    # whole benchmark (tuned designs, LQR/LQG, MPC, time-optimal; 30 s) is
+    # `gantryctl design benchmark`. --short: the rigid crane only, 12 s.
+    keep = tuple(d for d in full.designs if d.basis == "thesis" and d.kind in _THESIS_KINDS) or full.designs[:3]
+    bench = design.with_overrides(dataclasses.replace(full, designs=keep), {"t_end": 12.0 if short else 15.0})
     rows = design.run_benchmark(bench, plants=("rigid",) if short else None)
     scn = bench.scenario
     results = {r.label: r.result for r in rows if r.result is not None}
@@ -301,12 +301,16 @@ def _benchmark(art, short):
     colors = rp_colors(list(dict.fromkeys(r.design for r in rows)))
     styles = {r.label: (colors[r.design], {"rigid": "--", "flexible": "-"}.get(r.plant, ":")) for r in rows}
     art["benchmark"] = {"results": results, "metrics": metrics, "target": scn.target, "styles": styles}
-    return {"name": bench.name, "target_m": _r(scn.target), "x_start_m": _r(scn.x_start), "t_end_s": _r(scn.t_end),
+    return {"name": bench.name, "designs_left_out": [d.name for d in full.designs if d not in keep],
+            "target_m": _r(scn.target), "x_start_m": _r(scn.x_start), "t_end_s": _r(scn.t_end),
             "runs": {r.label: {"design": r.design, "plant": r.plant, "failed": bool(r.failed),
                                "metrics": None if r.metrics is None else
                                {k: (_r(v) if isinstance(v, float) else v) for k, v in r.metrics.to_dict().items()}}
                      for r in rows}}
 
+
+#: Controller kinds of the thesis' chapter 6 comparison (ZVDD, PID, FLC).
+_THESIS_KINDS = ("shaper", "pid", "fuzzy")
 
 #: Metrics shown in the benchmark table (keys of ``TransferMetrics.to_dict()``) and units.
 _BENCH_COLUMNS = (("transfer_time_s", "s"), ("position_time_s", "s"), ("peak_swing_deg", "deg"),
@@ -364,7 +368,7 @@ def text_summary(data):
                + ", ".join(f"{f:.4f}" for f in li["at_cp"]["natural_frequencies_hz"][:6]))
     sw = li["family"]["swing_hz"]
     out.append(f"  swing along the travel {li['family']['s_m'][0]:g}..{li['family']['s_m'][-1]:g} m: "
-               f"{min(sw):.4f}..{max(sw):.4f} Hz")
+               f"{min(sw):.5f}..{max(sw):.5f} Hz")
     b = data["benchmark"]
     if "skipped" in b:
         out.append(f"== 6. Chapter 6 benchmark: skipped ({b['skipped']})")
@@ -450,8 +454,10 @@ def build_report(data, art, out_dir):
         rep.paragraph(f"Skipped: {b['skipped']}.", note=True)
     else:
         bm = art["benchmark"]
-        rep.paragraph(f"Benchmark {b['name']!r} (designs/benchmark.toml): transfer from {b['x_start_m']:g} m to "
-                      f"{b['target_m']:g} m, {b['t_end_s']:g} s; metrics as defined in docs/metrics.md.")
+        rep.paragraph(f"Benchmark {b['name']!r} (designs/benchmark.toml), the thesis' designs (Table 6.4): transfer "
+                      f"from {b['x_start_m']:g} m to {b['target_m']:g} m, {b['t_end_s']:g} s; metrics as defined in "
+                      "docs/metrics.md. The other designs (" + (", ".join(b["designs_left_out"]) or "none")
+                      + ") run with `gantryctl design benchmark`.")
         rep.table(["run", "status"] + [f"{k} [{u}]" for k, u in _BENCH_COLUMNS],
                   [[lab, "FAILED" if run["failed"] else ("arrived" if (run["metrics"] or {}).get("arrived")
                                                          else "not arrived")]
