@@ -2028,7 +2028,8 @@ class _NativeLoop:
         """
         st = self.st
         I = self.I
-        self.xc[:] = st.xc
+        if st.xc is not self.xc:  # the Python step made a new array
+            self.xc[:] = st.xc
         I[self._ie] = st.e
         I[self._ik] = st.k
         I[self._iloaded] = st.loaded
@@ -2039,11 +2040,11 @@ class _NativeLoop:
             u9 = u1 = None
             c3 = a3 + 24 * j0
         status = self._run(self._Pa, self._Ia, self._Da, m, u9, u1, c3, ar + 8 * self.width * j0, self.width)
-        st.xc = self.xc.copy()
+        st.xc = self.xc  # shared with the C loop until the next Python step (copy what you keep)
         st.e = int(I[self._ie])
         st.loaded = int(I[self._iloaded])
         D = self.D
-        st.last = (float(D[14]), float(D[15]), D[16:19].copy(), self._passes)
+        st.last = (D.item(14), D.item(15), D[16:19].copy(), self._passes)
         return status
 
 

@@ -586,6 +586,8 @@ class RigidCrane(Simulator):
         self.output_names = self.state_names + ("x_T_ddot", "f_drive", "cp_x", "cp_y", "cp_z")
         self._rolls = {}
         self._step1 = None
+        self._c1 = np.zeros((3, 1))
+        self._state_idx = {}
 
     def _info(self):
         return {"planar": self.planar, "rigid_cable": self.rigid_cable, "length": self.length}
@@ -618,6 +620,12 @@ class RigidCrane(Simulator):
         -------
         numpy.ndarray
         """
+        idx = self._state_idx.get(names) if isinstance(names, tuple) else None
+        if idx is None and isinstance(names, tuple):
+            idx = self._state_idx[names] = (np.array([self.state_names.index(n) for n in names])
+                                            if all(n in self.state_names for n in names) else False)
+        if idx is not None and idx is not False:  # states measured directly
+            return state.x[idx]
         vals = dict(zip(self.state_names, state.x))
         out = []
         for n in names:
@@ -663,6 +671,19 @@ class RigidCrane(Simulator):
         return new, rows
 
     def _steps_held(self, state, k0, n, u):
+        nr = self._native_roll() if n == 1 else None
+        if nr is not None:  # one step a sample: the shortest path
+            c = self._c1
+            c[:] = u
+            X = nr(state.x, c, self.dt)
+            L = self.length
+            if np.isfinite(X).all() and (L is None or -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9)):
+                row = np.empty((1, X.shape[1] + 1))
+                row[0, :-1] = X[0]
+                row[0, -1] = u
+                new = SimState((k0 + 1) * self.dt, row[0, :-1].copy())
+                new.command = u
+                return new, row
         C = np.full((3, n), u)
         x, rows = self._roll_rows(self._roll, state.x, C, k0, n, C[0])
         new = SimState((k0 + n) * self.dt, x.copy())
@@ -1215,6 +1236,18 @@ class FECrane(Simulator):
         _, _, C3, buf = nat.buffers(n)
         if held is not None:
             C3[:n] = held
+            if n == 1:  # one step a sample: the shortest path
+                done, why = st.advance(1, "c", self.drive, 0)
+                if why == "check":
+                    st.check(st.k)
+                if done:
+                    row = np.empty((1, buf.shape[1] + 1))
+                    row[0, :-1] = buf[0].take(self._cols)
+                    row[0, -1] = held
+                    x = row[0, 0]
+                    if not 0.0 <= x <= self.length:
+                        self._truncate_native(row, k0)
+                    return SimState((k0 + 1) * dt, st.xc.copy(), frame=st, command=held), row
             fn = lambda t: held  # noqa: E731 (the Python fallback step)
         elif n == 1:
             t = k0 * dt
