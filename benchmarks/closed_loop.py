@@ -51,8 +51,9 @@ def closed_loop(settings):
     for name, sim in sims.items():
         for k in (1, 10):
             ctrl = _Replay(pulse, k * DT)
-            t_cl, t_ol = paired_times(lambda: sim.run(ini, t_end, controller=ctrl),
-                                      lambda: sim.run(ini, t_end, inputs=pulse), settings.repeats)
-            rows.append({"case": f"{name}, Ts = {k} dt, {t_end:g} s", "time_s": t_cl, "baseline": "open loop",
-                         "baseline_time_s": t_ol, "notes": f"closed/open = {t_cl / t_ol:.2f}"})
+            pt = paired_times(lambda: sim.run(ini, t_end, controller=ctrl),
+                              lambda: sim.run(ini, t_end, inputs=pulse), settings.repeats)
+            t_cl, t_ol = pt
+            rows.append({"case": f"{name}, Ts = {k} dt, {t_end:g} s", **pt.row(), "baseline": "open loop",
+                         "notes": f"closed/open = {t_cl / t_ol:.2f} (a speed-up below 1 is the controller's cost)"})
     return rows

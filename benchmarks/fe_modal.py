@@ -157,9 +157,12 @@ def fe_modal(settings: Settings):
             return opensees_modes(frame, N_MODES, torsional_inertia="section")
 
         if have_ops:
-            t_ours, t_ops = paired_times(ours, theirs, settings.repeats)
+            pt = paired_times(ours, theirs, settings.repeats)
+            t_ours, t_ops = pt
+            paired = pt.row()
         else:
             t_ours, t_ops = median_time(ours, settings.repeats), None
+            paired = {"time_s": t_ours}
         # where gantryctl's time goes (fewer repeats: these are for the notes)
         reps = max(settings.repeats // 2, 1)
         t_asm = median_time(lambda: assemble(frame), reps)
@@ -170,9 +173,8 @@ def fe_modal(settings: Settings):
         rows.append({
             "case": f"thesis x{factor} (top beam {len(frame.top_beam)} el.)",
             "dofs": nf,
-            "time_s": t_ours,
+            **paired,
             "baseline": "OpenSeesPy build + eigen -genBandArpack 10" if have_ops else None,
-            "baseline_time_s": t_ops,
             "refinement": how,
             "n_elements": frame.n_elements,
             "assemble_s": t_asm,

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 from pathlib import Path
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -46,6 +45,8 @@ from gantryctl.fe.assemble import assemble  # noqa: E402
 from gantryctl.io import models_dir, parse_model  # noqa: E402
 from gantryctl.loads import TopBeam, Trapezoidal, equivalent_nodal_forces, weight_force  # noqa: E402
 from gantryctl.simulate import simulate_moving_load  # noqa: E402
+
+from .run import paired_times  # noqa: E402
 
 __all__ = ["BENCHMARKS", "thesis_frame", "vs_opensees", "scaling"]
 
@@ -84,17 +85,6 @@ def _opensees():
     return opensees_ref
 
 
-def _best(fn, repeats):
-    """Best and median wall time [s] of ``fn()`` over ``repeats`` calls (one warm-up)."""
-    fn()
-    ts = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), float(np.median(ts))
-
-
 def _loads(fem, top, steps):
     t = DT * np.arange(steps + 1)
     x = TRAJECTORY.position(t)
@@ -108,19 +98,19 @@ def _loads(fem, top, steps):
 def vs_opensees(repeats=5, steps=STEPS, refine=1, os_repeats=2):
     """Thesis frame, 8000 steps: moving force and moving mass, gantryctl vs OpenSeesPy.
 
-    Both sides report their best time (this shared VM scatters by +-30 %); the medians are
-    in the notes.
+    The two sides run alternately (gantryctl, OpenSees, gantryctl, ...); times are
+    medians, the ratio the median of the per-pair ratios (minimum in the notes).
 
     Parameters
     ----------
     repeats : int
-        Timed gantryctl runs.
+        Unused (kept for callers); the pairs are ``os_repeats``.
     steps : int
         Time steps of 0.005 s.
     refine : int
         Top-beam refinement factor.
     os_repeats : int
-        Timed OpenSees runs (each takes seconds).
+        Timed pairs (each OpenSees run takes seconds).
 
     Returns
     -------
@@ -154,21 +144,18 @@ def vs_opensees(repeats=5, steps=STEPS, refine=1, os_repeats=2):
             ("moving force", ours_force, os_force, "OpenSeesPy Path loads, factorOnce", None),
             ("moving mass", ours_mass, os_mass, "OpenSeesPy lumped moving mass, re-factored each step",
              "consistent moving mass (Woodbury) vs lumped (OpenSees)")):
-        best, med = _best(ours, repeats)
-        ts = []
-        for _ in range(max(1, os_repeats)):
-            t0 = time.perf_counter()
-            ref = theirs()
-            ts.append(time.perf_counter() - t0)
-        t_os = min(ts)
-        note = f"medians {med:.3f} s vs {float(np.median(ts)):.2f} s; solver {ours().meta['solver']}"
+        ref = theirs()  # warm-up of both sides, and the c_p history to compare with
+        pt = paired_times(ours, theirs, max(1, os_repeats), warmup=0)
+        note = (f"min {min(pt.a):.3f} s vs {min(pt.b):.2f} s; ratio min {pt.speedup_min:.1f}x over {len(pt.ratios)} "
+                f"pairs; solver {ours().meta['solver']}")
         if extra is None:
             r = ours()
             note += f"; max |c_p diff| / peak = {np.abs(r.cp - ref).max() / np.abs(ref).max():.1e}"
         else:
             note += f"; {extra}"
-        rows.append({"name": f"{label} x{refine}", "dofs": fem.n_free, "steps": steps, "seconds": best,
-                     "baseline_seconds": t_os, "ratio": t_os / best, "baseline": base, "note": note})
+        rows.append({"name": f"{label} x{refine}", "dofs": fem.n_free, "steps": steps, "seconds": pt[0],
+                     "baseline_seconds": pt[1], "ratio": pt.speedup_median, "paired": pt.row(), "baseline": base,
+                     "note": note})
     return rows
 
 
@@ -178,7 +165,7 @@ def scaling(repeats=5, steps=STEPS, ref_steps=400, refines=(1, 4, 16)):
     Parameters
     ----------
     repeats : int
-        Timed runs of the fast path (best reported).
+        Timed pairs of the fast path and the reference (medians reported).
     steps : int
         Steps of the fast path.
     ref_steps : int
@@ -201,15 +188,20 @@ def scaling(repeats=5, steps=STEPS, ref_steps=400, refines=(1, 4, 16)):
                 return simulate_moving_load(fem, TRAJECTORY, dt=DT, t_end=ref_steps * DT, progress=False,
                                             method="refactor", **kw)
 
-            best, med = _best(fast, repeats)
             solver = fast().meta["solver"]
-            t0 = time.perf_counter()
-            slow()
-            t_ref = (time.perf_counter() - t0) * steps / ref_steps
-            rows.append({"name": f"scaling {load} x{k}", "dofs": fem.n_free, "steps": steps, "seconds": best,
-                         "baseline_seconds": t_ref, "ratio": t_ref / best, "baseline": "gantryctl re-factor each step",
-                         "note": f"{1e6 * best / steps:.1f} us/step ({1e9 * best / steps / fem.n_free:.0f} ns/step/DOF), "
-                                 f"solver {solver}; baseline from {ref_steps} steps"})
+            # the reference per step, scaled to the fast path's steps, alternated with it
+            pt = paired_times(fast, slow, repeats, warmup=0)
+            scale = steps / ref_steps
+            t_fast, t_ref = pt[0], pt[1] * scale
+            rows.append({"name": f"scaling {load} x{k}", "dofs": fem.n_free, "steps": steps, "seconds": t_fast,
+                         "baseline_seconds": t_ref, "ratio": pt.speedup_median * scale,
+                         "paired": {**pt.row(), "baseline_time_s": t_ref, "speedup_median": pt.speedup_median * scale,
+                                    "speedup_min": pt.speedup_min * scale,
+                                    "speedup_max": max(pt.ratios) * scale,
+                                    "baseline_time_min_s": min(pt.b) * scale},
+                         "baseline": "gantryctl re-factor each step",
+                         "note": f"{1e6 * t_fast / steps:.1f} us/step ({1e9 * t_fast / steps / fem.n_free:.0f} ns/step/DOF), "
+                                 f"solver {solver}; baseline from {ref_steps} steps, scaled"})
     return rows
 
 
@@ -220,21 +212,18 @@ BENCHMARKS = [vs_opensees, scaling]
 # registration with the harness (benchmarks/run.py), when it is there ------------------
 def _harness_rows(rows):
     return [{"case": r["name"], "dofs": r["dofs"], "time_s": r["seconds"], "baseline": r.get("baseline", ""),
-             "baseline_time_s": r["baseline_seconds"], "steps": r["steps"], "ratio": r["ratio"],
-             "notes": r["note"]} for r in rows]
+             "baseline_time_s": r["baseline_seconds"], **r.get("paired", {}), "steps": r["steps"],
+             "ratio": r["ratio"], "notes": r["note"]} for r in rows]
 
 
-try:  # pragma: no cover - exercised by the harness
-    from .run import register as _register
-except ImportError:  # run as a plain module / no harness
-    _register = None
+from .run import register as _register  # noqa: E402
 
 if _register is not None:  # pragma: no cover
     @_register("moving_loads_vs_opensees", "case II on the thesis frame, 8000 steps: gantryctl vs OpenSeesPy")
     def _h_vs_opensees(settings):
         steps = 1000 if settings.quick else STEPS
         return _harness_rows(vs_opensees(repeats=min(settings.repeats, 3 if settings.quick else 7), steps=steps,
-                                         os_repeats=1 if settings.quick else 2))
+                                         os_repeats=1 if settings.quick else 3))
 
     @_register("moving_loads_scaling", "case II per-step cost vs DOFs (1x/4x/16x top beam)")
     def _h_scaling(settings):

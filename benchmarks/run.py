@@ -11,10 +11,20 @@ all it takes). Each returned row is a flat dict; the harness knows these keys:
 ``baseline_time_s`` reference time [s], measured in the same run on the same problem
 ``notes``           one line for the table (str)
 
-``speedup = baseline_time_s / time_s`` and ``us_per_dof`` are added by the harness;
-any other keys go to the JSON as they are. Timings are single-threaded: the BLAS and
-OpenMP pools are pinned to one thread here, before numpy is imported, and again with
+A baseline is timed **alternately** with gantryctl (A B A B ..., :func:`paired_times`,
+:func:`paired_many`), and the row's speed-up is the median (and the min) of the
+per-repeat ratios ``B_i / A_i``: a load spike from another process hits one pair, not
+one side. ``Paired.row()`` gives the keys ``time_s``, ``baseline_time_s``,
+``speedup_median``, ``speedup_min``, ``speedup_max``, ``time_min_s``,
+``baseline_time_min_s`` and ``pairs``. A row with a baseline but no pairs is marked
+unpaired. ``us_per_dof`` is added by the harness; any other keys go to the JSON as they
+are. Timings are single-threaded: the BLAS and OpenMP pools are pinned to one thread
+by the package (``benchmarks/__init__.py``), before numpy is imported, and again with
 threadpoolctl while the entries run.
+
+A module of the package that registers nothing but defines ``run()`` is registered
+under its own name: ``run(settings)`` (or ``run(repeats=..., quick=...)``, whichever
+its signature takes) returning a row dict, a list of rows, or a dict with ``rows``.
 """
 
 from __future__ import annotations
@@ -43,7 +53,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_info, threadpool_limits  # noqa: E402
 
 __all__ = ["Settings", "Benchmark", "REGISTRY", "register", "discover", "median_time", "paired_times",
-           "run", "main"]
+           "paired_many", "Paired", "run", "main", "markdown", "machine_info"]
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 _SKIP_MODULES = {"run", "__main__"}
@@ -90,12 +100,57 @@ def register(name, description=""):
     return deco
 
 
+def _rows_of(out):
+    """Rows from what a module's ``run()`` returned (a row, a list of rows, ``{"rows": ...}``)."""
+    if isinstance(out, dict):
+        if isinstance(out.get("rows"), list):
+            return list(out["rows"])
+        if "case" in out:
+            return [out]
+        return [{"case": str(k), **v} if isinstance(v, dict) else {"case": str(k), "value": v}
+                for k, v in out.items()]
+    return list(out or [])
+
+
+def _module_entry(mod, name):
+    """An entry calling ``mod.run`` with the settings its signature accepts."""
+    import inspect
+
+    fn = mod.run
+    params = inspect.signature(fn).parameters
+
+    def entry(settings):
+        if "settings" in params or (len(params) == 1 and "repeats" not in params and "quick" not in params):
+            out = fn(settings)
+        else:
+            kw = {k: getattr(settings, k) for k in ("repeats", "quick") if k in params}
+            out = fn(**kw)
+        return _rows_of(out)
+
+    doc = (mod.__doc__ or fn.__doc__ or name).strip().split("\n")[0]
+    return entry, doc
+
+
 def discover():
-    """Import every entry module of the ``benchmarks`` package (they register themselves)."""
+    """Import every module of the ``benchmarks`` package.
+
+    Modules register their entries with :func:`register`; one that registers nothing
+    but has a ``run()`` function is registered under its module name.
+
+    Returns
+    -------
+    list of Benchmark
+    """
     pkg = importlib.import_module(__package__ or "benchmarks")
     for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-        if info.name not in _SKIP_MODULES and not info.name.startswith("_"):
-            importlib.import_module(f"{pkg.__name__}.{info.name}")
+        if info.name in _SKIP_MODULES or info.name.startswith("_"):
+            continue
+        before = len(REGISTRY)
+        mod = importlib.import_module(f"{pkg.__name__}.{info.name}")
+        if len(REGISTRY) == before and callable(getattr(mod, "run", None)) \
+                and not any(b.name == info.name for b in REGISTRY):
+            entry, doc = _module_entry(mod, info.name)
+            REGISTRY.append(Benchmark(info.name, entry, doc))
     return REGISTRY
 
 
@@ -111,21 +166,99 @@ def median_time(fn, repeats, *, warmup=1):
     return statistics.median(samples)
 
 
+class Paired(tuple):
+    """Alternated timings of gantryctl (``a``) and a baseline (``b``).
+
+    Unpacks as ``(median a, median b)``; ``ratios`` are the per-repeat ``b_i / a_i``.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        Wall times [s] of the two sides, repeat by repeat (same length).
+    """
+
+    def __new__(cls, a, b):
+        self = super().__new__(cls, (statistics.median(a), statistics.median(b)))
+        self.a, self.b = list(a), list(b)
+        self.ratios = [tb / ta for ta, tb in zip(self.a, self.b)]
+        return self
+
+    @property
+    def speedup_median(self):
+        """Median of the per-repeat ratios ``b_i / a_i``."""
+        return statistics.median(self.ratios)
+
+    @property
+    def speedup_min(self):
+        """Smallest per-repeat ratio."""
+        return min(self.ratios)
+
+    def row(self):
+        """The row keys of this measurement (times, ratios, number of pairs).
+
+        Returns
+        -------
+        dict
+        """
+        return {"time_s": self[0], "baseline_time_s": self[1], "time_min_s": min(self.a),
+                "baseline_time_min_s": min(self.b), "speedup_median": self.speedup_median,
+                "speedup_min": self.speedup_min, "speedup_max": max(self.ratios), "pairs": len(self.ratios)}
+
+
 def paired_times(fn, ref, repeats, *, warmup=1):
-    """Median times [s] of ``fn`` and ``ref``, run alternately so load drifts hit both."""
+    """Time ``fn`` and ``ref`` alternately (A B A B ...) so that load drifts hit both.
+
+    Parameters
+    ----------
+    fn, ref : callable
+        gantryctl's side and the baseline (no arguments).
+    repeats : int
+        Timed pairs.
+    warmup : int
+        Untimed pairs first.
+
+    Returns
+    -------
+    Paired
+        Unpacks as (median of fn, median of ref); per-repeat ratios in ``.ratios``.
+    """
+    return paired_many({"a": fn}, ref, repeats, warmup=warmup)["a"]
+
+
+def paired_many(fns, ref, repeats, *, warmup=1):
+    """Several gantryctl variants against one (slow) baseline, in turn: A1 A2 .. B, A1 A2 .. B, ...
+
+    Parameters
+    ----------
+    fns : dict
+        Name -> callable (gantryctl variants).
+    ref : callable
+        The baseline, run once per round.
+    repeats : int
+        Timed rounds.
+    warmup : int
+        Untimed rounds first.
+
+    Returns
+    -------
+    dict
+        Name -> :class:`Paired` against the same round's baseline time.
+    """
     for _ in range(warmup):
-        fn()
+        for f in fns.values():
+            f()
         ref()
-    a, b = [], []
+    ts = {k: [] for k in fns}
+    tb = []
     for _ in range(max(int(repeats), 1)):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            ts[k].append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        fn()
-        t1 = time.perf_counter()
         ref()
-        t2 = time.perf_counter()
-        a.append(t1 - t0)
-        b.append(t2 - t1)
-    return statistics.median(a), statistics.median(b)
+        tb.append(time.perf_counter() - t0)
+    return {k: Paired(v, tb) for k, v in ts.items()}
 
 
 def _version(dist):
@@ -135,8 +268,26 @@ def _version(dist):
         return None
 
 
+def _gcc_version():
+    import shutil
+    import subprocess
+
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=10).stdout.splitlines()[0]
+    except (OSError, subprocess.SubprocessError, IndexError):
+        return None
+
+
 def machine_info():
-    """Where the numbers came from: CPU, core count, library versions, BLAS threads."""
+    """Where the numbers came from: CPU model, core counts, library versions, BLAS threads.
+
+    Returns
+    -------
+    dict
+    """
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -149,12 +300,17 @@ def machine_info():
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count()
+    try:
+        load = os.getloadavg()
+    except (AttributeError, OSError):
+        load = None
     pools = [{"api": p.get("internal_api"), "version": p.get("version"), "threads": p.get("num_threads")}
              for p in threadpool_info()]
     return {
-        "cpu": cpu, "cores_available": cores, "platform": platform.platform(),
-        "python": platform.python_version(),
-        "versions": {d: _version(d) for d in ("gantryctl", "numpy", "scipy", "openseespy")},
+        "cpu": cpu, "nproc": os.cpu_count(), "cores_available": cores, "platform": platform.platform(),
+        "python": platform.python_version(), "load_average_at_start": load, "compiler": _gcc_version(),
+        "versions": {d: _version(d) for d in ("gantryctl", "numpy", "scipy", "casadi", "control", "openseespy",
+                                              "scikit-fuzzy", "dask")},
         "thread_pools": pools,
     }
 
@@ -163,7 +319,10 @@ def _finish_row(name, row):
     row = {"benchmark": name, **row}
     t, tb, n = row.get("time_s"), row.get("baseline_time_s"), row.get("dofs")
     if t and tb:
-        row["speedup"] = tb / t
+        if row.get("speedup_median") is None:
+            row["speedup_median"] = tb / t
+            row.setdefault("pairs", 0)  # not alternated: the two sides saw different loads
+        row["speedup"] = row["speedup_median"]
     if t and n:
         row["us_per_dof"] = 1e6 * t / n
     if tb and n:
@@ -172,7 +331,16 @@ def _finish_row(name, row):
 
 
 def scaling(rows):
-    """Fitted exponent p of time ~ dofs^p per benchmark (gantryctl and baseline)."""
+    """Fitted exponent p of time ~ dofs^p per benchmark (gantryctl and baseline).
+
+    Parameters
+    ----------
+    rows : list of dict
+
+    Returns
+    -------
+    dict
+    """
     out = {}
     for name in dict.fromkeys(r["benchmark"] for r in rows):
         rs = [r for r in rows if r["benchmark"] == name and r.get("dofs")]
@@ -187,25 +355,127 @@ def scaling(rows):
     return out
 
 
-def _fmt_ms(t):
-    return "-" if not t else f"{1e3 * t:.2f}"
+def _fmt_t(t):
+    if not t:
+        return "-"
+    return f"{1e3 * t:.3g}" if t < 1 else f"{1e3 * t:.0f}"
+
+
+def _cells(r):
+    sp = r.get("speedup_median")
+    if sp:
+        med = f"{sp:.3g}x"
+        mn = f"{r['speedup_min']:.3g}x" if r.get("speedup_min") else "-"
+        if not r.get("pairs"):
+            med += " (unpaired)"
+    else:
+        med = mn = "-"
+    return (r["benchmark"], r["case"], str(r.get("dofs", "-")), _fmt_t(r.get("time_s")),
+            _fmt_t(r.get("baseline_time_s")), med, mn, str(r.get("pairs", "-")) if sp else "-",
+            r.get("notes", ""))
+
+
+_HEAD = ("benchmark", "case", "DOFs", "gantryctl [ms]", "baseline [ms]", "speed-up (median)", "min", "pairs",
+         "notes")
 
 
 def table(rows):
-    """Plain-text table of the rows."""
-    head = ("benchmark", "case", "DOFs", "gantryctl [ms]", "baseline [ms]", "speed-up", "us/DOF", "notes")
-    body = []
-    for r in rows:
-        body.append((r["benchmark"], r["case"], str(r.get("dofs", "-")), _fmt_ms(r.get("time_s")),
-                     _fmt_ms(r.get("baseline_time_s")),
-                     f"{r['speedup']:.1f}x" if r.get("speedup") else "-",
-                     f"{r['us_per_dof']:.1f}" if r.get("us_per_dof") else "-", r.get("notes", "")))
-    w = [max([len(h)] + [len(b[i]) for b in body]) for i, h in enumerate(head)]
+    """Plain-text table of the rows (times are medians; speed-ups per-pair ratios).
+
+    Parameters
+    ----------
+    rows : list of dict
+
+    Returns
+    -------
+    str
+    """
+    body = [_cells(r) for r in rows]
+    w = [max([len(h)] + [len(b[i]) for b in body]) for i, h in enumerate(_HEAD)]
 
     def line(cells):
-        return "  ".join(c.ljust(w[i]) if i in (0, 1, 7) else c.rjust(w[i]) for i, c in enumerate(cells))
+        return "  ".join(c.ljust(w[i]) if i in (0, 1, 8) else c.rjust(w[i]) for i, c in enumerate(cells))
 
-    return "\n".join([line(head), line(["-" * k for k in w])] + [line(b) for b in body])
+    return "\n".join([line(_HEAD), line(["-" * k for k in w])] + [line(b) for b in body])
+
+
+def machine_line(m):
+    """One sentence naming the machine and the library versions of a result.
+
+    Parameters
+    ----------
+    m : dict
+        :func:`machine_info`.
+
+    Returns
+    -------
+    str
+    """
+    v = m.get("versions", {})
+    load = m.get("load_average_at_start")
+    parts = [f"{m.get('cpu')}, nproc {m.get('nproc')} ({m.get('cores_available')} available)",
+             f"Python {m.get('python')}"] + [f"{k} {v[k]}" for k in ("numpy", "scipy", "casadi", "control",
+                                                                     "openseespy") if v.get(k)]
+    if m.get("compiler"):
+        parts.append(m["compiler"])
+    text = ", ".join(parts) + "; BLAS/OpenMP 1 thread"
+    if load:
+        text += f"; load average at start {load[0]:.1f}"
+    return text
+
+
+def markdown(result):
+    """The result as a Markdown section: the machine, the settings and the table.
+
+    Parameters
+    ----------
+    result : dict
+        What :func:`run` returns.
+
+    Returns
+    -------
+    str
+    """
+    st = result["settings"]
+    lines = [f"Generated {result['generated']} by `python -m benchmarks"
+             + (" --quick" if st.get("quick") else "") + f" --repeats {st.get('repeats')}`"
+             + (f" --only {' --only '.join(result['only'])}" if result.get("only") else "") + ".",
+             "", f"Machine: {machine_line(result['machine'])}.", "",
+             "| " + " | ".join(_HEAD) + " |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for r in result["rows"]:
+        c = list(_cells(r))
+        c[8] = c[8].replace("|", "\\|")
+        lines.append("| " + " | ".join(c) + " |")
+    for name, fit in result["scaling"].items():
+        lines.append("")
+        lines.append(f"Scaling {name}: time ~ DOFs^p, " + ", ".join(f"{k} {v:.2f}" for k, v in fit.items()) + ".")
+    return "\n".join(lines) + "\n"
+
+
+README_BEGIN = "<!-- results: begin (written by python -m benchmarks --readme) -->"
+README_END = "<!-- results: end -->"
+
+
+def update_readme(result, path=None):
+    """Replace the results section of ``benchmarks/README.md`` with :func:`markdown`.
+
+    Parameters
+    ----------
+    result : dict
+        What :func:`run` returns.
+    path : Path, optional
+        The README (default ``benchmarks/README.md``).
+    """
+    path = Path(path) if path is not None else Path(__file__).resolve().parent / "README.md"
+    text = path.read_text()
+    block = f"{README_BEGIN}\n{markdown(result)}{README_END}"
+    if README_BEGIN in text and README_END in text:
+        pre, rest = text.split(README_BEGIN, 1)
+        text = pre + block + rest.split(README_END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n## Latest results\n\n" + block + "\n"
+    path.write_text(text)
 
 
 def run(settings: Settings, only=()):
@@ -213,15 +483,17 @@ def run(settings: Settings, only=()):
     discover()
     chosen = [b for b in REGISTRY if not only or any(s in b.name for s in only)]
     rows = []
+    machine = machine_info()  # the load average before the entries add theirs
     with threadpool_limits(limits=1):
         for b in chosen:
             print(f"running {b.name}: {b.description}", file=sys.stderr, flush=True)
             rows.extend(_finish_row(b.name, r) for r in b.func(settings))
     return {
         "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": machine_info(),
+        "machine": machine,
         "settings": asdict(settings),
         "benchmarks": {b.name: b.description for b in chosen},
+        "only": list(only),
         "rows": rows,
         "scaling": scaling(rows),
     }
@@ -235,6 +507,8 @@ def main(argv=None):
     p.add_argument("--only", action="append", default=[], help="run entries whose name contains this (repeatable)")
     p.add_argument("--list", action="store_true", help="list the registered entries and exit")
     p.add_argument("--out", type=Path, default=RESULTS_DIR / "latest.json", help="JSON output file")
+    p.add_argument("--readme", action="store_true",
+                   help="write the table and the machine into benchmarks/README.md's results section")
     args = p.parse_args(argv)
     if args.list:
         for b in discover():
@@ -250,5 +524,9 @@ def main(argv=None):
         print(f"scaling {name}: time ~ DOFs^p, " + ", ".join(parts))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    args.out.with_suffix(".md").write_text(markdown(result))
+    print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
+    if args.readme:
+        update_readme(result)
+        print("updated benchmarks/README.md")
     return 0
