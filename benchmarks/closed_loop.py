@@ -2,8 +2,11 @@
 
 Each simulator runs the same 10 s bang-bang move open loop and with a controller that
 returns the same force (``Ts = dt`` and ``Ts = 10 dt``), alternated in one process. The
-ratio closed / open is the price of the controller interface (issue 8: at most 2x at
-``Ts = dt`` and 1.2x at ``Ts = 10 dt`` on the full-FE simulator).
+ratio closed / open is the price of the controller interface (issues 8 and 10: at most 2x
+at ``Ts = dt`` and 1.2x at ``Ts = 10 dt`` on every simulator). Between samples every
+simulator steps natively: the full-FE crane in its C step loop (``solver="banded"``), the
+rigid and reduced ones through their compiled one-step Function looped in C
+(``coupled.NativeRoll``).
 
 ``python -m benchmarks --only closed_loop``.
 """

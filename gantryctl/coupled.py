@@ -559,6 +559,28 @@ class NativeRoll:
             self._bind()
         return self._tables is not False
 
+    def step1(self, x0, c, h):
+        """One step from ``x0`` with input ``c`` (compiled loop only): a view of ``(1, nx)``.
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (nx,)
+            Start state.
+        c : float or ndarray, shape (nc,)
+            Input of the step.
+        h : float
+            Step length [s].
+
+        Returns
+        -------
+        ndarray
+        """
+        self._C[0] = c
+        self._x0[:] = x0
+        if self._lib.gk_rollt(self._Ta, self._Ia, 1, h):
+            raise SimulationError("the compiled step failed", field="state", value="step 0", expected="finite states")
+        return self._X[:1]
+
     def __call__(self, x0, C, h):
         """States after each of the ``n`` steps, shape ``(n, nx)``.
 

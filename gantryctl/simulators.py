@@ -586,7 +586,6 @@ class RigidCrane(Simulator):
         self.output_names = self.state_names + ("x_T_ddot", "f_drive", "cp_x", "cp_y", "cp_z")
         self._rolls = {}
         self._step1 = None
-        self._c1 = np.zeros((3, 1))
         self._state_idx = {}
 
     def _info(self):
@@ -673,11 +672,9 @@ class RigidCrane(Simulator):
     def _steps_held(self, state, k0, n, u):
         nr = self._native_roll() if n == 1 else None
         if nr is not None:  # one step a sample: the shortest path
-            c = self._c1
-            c[:] = u
-            X = nr(state.x, c, self.dt)
+            X = nr.step1(state.x, u, self.dt)
             L = self.length
-            if np.isfinite(X).all() and (L is None or -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9)):
+            if math.isfinite(X.sum()) and (L is None or -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9)):
                 row = np.empty((1, X.shape[1] + 1))
                 row[0, :-1] = X[0]
                 row[0, -1] = u
