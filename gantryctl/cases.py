@@ -247,7 +247,7 @@ def frame_damping(model: FEModel, zeta):
 
 def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi0=0.0, delta0="static",
               t_end, dt=0.005, flexibility="full", damping=0.0, coupling="corrected", planar=False,
-              nodes=(), progress=None, compile=True, frame_start="static"):
+              nodes=(), progress=None, compile=True, frame_start="static", solver="banded"):
     """Simulate a trolley with a swinging payload on the frame (cases I and III).
 
     Parameters
@@ -286,6 +286,9 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     frame_start : {"static", "static_vertical", "rest"}
         Initial frame state: deflected under the swung payload at rest (the thesis'),
         under the hanging payload only, or undeformed.
+    solver : {"banded", "auto", "dense"}
+        Newmark's solver (see :class:`~gantryctl.coupled.CoupledSimulator`): the native
+        banded loop (default) or the legacy dense NumPy loop.
 
     Returns
     -------
@@ -367,7 +370,7 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
         C = frame_damping(fem, damping)
         sim = CoupledSimulator(fem.Mff, C, fem.Kff, sup, crane, dt, rigid_cable=rigid_cable, planar=planar,
                                trolley=drive.mode, coupling=coupling, output_dofs=fidx, output_names=names,
-                               compile=compile)
+                               compile=compile, solver=solver)
         from .params import FRAME_STARTS
 
         if frame_start not in FRAME_STARTS:

@@ -40,9 +40,21 @@ def _load_make_golden():
 
 mg = _load_make_golden()
 
-#: Deliberate physics changes: {case name: {signal name (or "*"): "reason"}}; such signals are
-#: not compared. Empty: today's code reproduces every golden file.
-DELIBERATE_CHANGES: dict = {}
+#: Deliberate changes: {case name: {signal name (or "*"): "reason"}}; such signals are not
+#: compared here (see the test below for the one listed).
+DELIBERATE_CHANGES: dict = {
+    "scenario_case3_harmonic": {
+        "omega_factor=0.1/delta_dot": (
+            "issue 10: run_crane solves Newmark with the native banded Cholesky instead of the dense "
+            "inverse of A0. This signal (the cable-stretch rate of the slowest harmonic run, 7.3e-6 m/s "
+            "peak) sits at the round-off floor of the frame-coupled cable mode: one ulp in one product of "
+            "the old dense code already moved it by 1.5e-9 of its scale; the banded solve moves it by "
+            "1.1e-8 (8e-14 m/s). Every other signal of every case stays within 1e-9."),
+    },
+}
+
+#: Bound kept on each signal of DELIBERATE_CHANGES (relative to its scale), with the reason.
+ROUND_OFF_BOUND = {("scenario_case3_harmonic", "omega_factor=0.1/delta_dot"): 1e-7}
 
 FILES = sorted(p.stem for p in GOLDEN.glob("*.npz"))
 
@@ -91,3 +103,13 @@ def test_golden(name):
         if not err <= tol:  # also catches NaN
             bad.append(f"{k}: max|diff| = {err:.3e} > {tol:.3e} (scale {scales[k]:.3e})")
     assert not bad, f"{name}: {len(bad)} signal(s) differ:\n  " + "\n  ".join(bad)
+
+
+@pytest.mark.parametrize("name,signal", sorted(ROUND_OFF_BOUND))
+def test_round_off_floor_signals_stay_close(name, signal):
+    """The signals excused above for a change of linear-algebra order still agree to the
+    bound in ``ROUND_OFF_BOUND`` (observed 1.1e-8 of the scale)."""
+    meta, old = mg.read(GOLDEN / f"{name}.npz")
+    new = mg.evaluate(mg.CASES[name], meta["params"])
+    scale = _scales(old)[signal]
+    assert np.max(np.abs(np.asarray(new[signal]) - old[signal])) <= ROUND_OFF_BOUND[(name, signal)] * scale
