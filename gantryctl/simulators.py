@@ -36,6 +36,7 @@ from . import __version__
 from .drives import drive_law, plant_mode
 from .eom import CraneParams, build_crane_model, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_positive
+from .guards import check_result, check_run_size, check_swing_step
 from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .params import Drive, Initial
 from .result import SimulationResult
@@ -244,7 +245,8 @@ class Simulator(abc.ABC):
             info["truncated"] = True
             info["message"] = tr.message
         info.setdefault("truncated", False)
-        return rec.result(info, energy)
+        # finite, and the elastic cable in tension (a slack cable ends the run, marked)
+        return check_result(rec.result(info, energy))
 
     def _prepare(self, state, u0):
         """The state to start from once the first command ``u0`` is known (the full-FE
@@ -286,6 +288,8 @@ class Simulator(abc.ABC):
             controller.reset()
         info.update(sample_time=Ts, sensors=list(names), noise={k: float(v) for k, v in (noise or {}).items()},
                     seed=seed, controller=type(controller).__name__)
+        # a tiny sample time would run for hours: refuse it by its cost, as a run size
+        check_run_size(t_end, Ts, 2 + len(names), field="t_end", dt_field="sample_time")
         n_samples = int(math.ceil(t_end / Ts - _EPS))
         dt = self.dt
         # a sample time on the time grid from a state on it: each sample is ``kk`` whole steps
@@ -603,6 +607,8 @@ class RigidCrane(Simulator):
         -------
         SimState
         """
+        if self.drive.kind == "force":  # a free trolley: the step must resolve the swing
+            check_swing_step(self.crane, self.dt, initial.theta, initial.phi)
         return SimState(0.0, crane_state(self.state_names, self.crane, initial, self.rigid_cable))
 
     def measure(self, state, names):
@@ -1119,6 +1125,8 @@ class FECrane(Simulator):
         if not 0.0 <= initial.x_T <= self.length:
             raise GantryError("initial trolley position off the top beam", field="initial.x_T", value=initial.x_T,
                               expected=f"0 <= x_T <= {self.length:g} m")
+        if self.drive.kind == "force":  # a free trolley: the step must resolve the swing
+            check_swing_step(self.crane, self.dt, initial.theta, initial.phi)
         xc = crane_state(self.state_names, self.crane, initial, self.rigid_cable)
         u0 = np.zeros(3)
         if initial.frame == "rest":

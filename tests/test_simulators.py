@@ -190,7 +190,7 @@ def test_initial_frame_states(frame, crane):
 
 def test_truncated_run_returns_what_it_computed(crane):
     sim = RigidCrane(crane, DT, length=12.0)
-    res = sim.run(Initial(x_T=10.0), 5.0, inputs=lambda t: 1500.0)
+    res = sim.run(Initial(x_T=10.0), 5.0, inputs=lambda t: 300.0)
     assert res.truncated and "end of the top beam" in res.info["message"]
     assert 0 < res.time[-1] < 5.0 and res["x_T"][-1] <= 12.0
 
