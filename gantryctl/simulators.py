@@ -48,6 +48,7 @@ MEMORY_LIMIT_BYTES = 4 * 2**30
 
 _CRANE_NAMES = ("x_T", "theta", "phi", "delta")
 _EPS = 1e-9  # relative tolerance on time-grid comparisons (of dt)
+_SEGMENT = 20000  # longest open-loop stretch integrated in one piece [steps]
 
 
 @dataclasses.dataclass
@@ -235,7 +236,10 @@ class Simulator(abc.ABC):
                 switches = switch_times_of(inputs, t_end) if inputs is not None else np.zeros(0)
                 info["switch_times"] = switches.tolist()
                 state = rec.start(self._prepare(state, fn(_EPS * dt)))
-                for tb in np.concatenate([switches, [t_end]]):
+                # segments of at most _SEGMENT steps: the rows of a segment are held until it
+                # ends, so long runs keep their memory flat (bounds on the grid: same numbers)
+                grid = np.arange(1, int(nst // _SEGMENT) + 1) * (_SEGMENT * dt)
+                for tb in np.unique(np.concatenate([switches, grid[grid < t_end], [t_end]])):
                     state, rows = self._segment(state, float(tb), fn, record=True)
                     rec.add(rows)
             else:
@@ -450,36 +454,46 @@ class _Truncated(Exception):
 
 
 class _Recorder:
-    """The record of every ``every``-th grid state, and the command of every step."""
+    """The record of every ``every``-th grid state, streamed: memory grows with the
+    recorded samples only (a row is the state at ``t_k+1`` and the command held over
+    ``[t_k, t_k+1)``)."""
 
     def __init__(self, sim, every):
         self.sim, self.every = sim, every
-        self.rows = []
-        self.cmds = []
+        self.rows, self.left, self.held = [], [], []
+        self.count = 0
+        self.pending = False
 
     def start(self, state):
         self.rows = [self.sim._row(state)[:-1]]
+        self.left, self.held = [None], []
+        self.pending = True
         return state
 
     def add(self, rows):
-        # a row is (state at t_k+1, command held over [t_k, t_k+1))
+        every = self.every
         for r in rows:
-            self.cmds.append(r[-1])
-            if len(self.cmds) % self.every == 0:
-                self.rows.append(r[:-1])
+            self.count += 1
+            c = float(r[-1])
+            if self.pending:  # the command held from the last recorded time on
+                self.held.append(c)
+                self.pending = False
+                if self.left[0] is None:
+                    self.left[0] = c
+            if self.count % every == 0:
+                self.rows.append(np.array(r[:-1]))
+                self.left.append(c)  # outputs at t_k: the command of the step that ended there
+                self.pending = True
 
     def result(self, info, energy):
         sim = self.sim
         R = np.array(self.rows)
-        cmds = np.array(self.cmds + self.cmds[-1:] if self.cmds else [0.0])
-        cmd = cmds[::self.every][:R.shape[0]]  # the command held from each recorded time on
-        # outputs at t_k are the left limits: the state with the command of the step that
-        # ended there (what the frame simulator's step returns)
-        left = np.concatenate([cmds[:1], cmds[:-1]])[::self.every][:R.shape[0]]
+        left = np.array([0.0 if v is None else v for v in self.left])
+        held = np.array(self.held + ([left[-1]] if self.pending else []))
         time = np.arange(R.shape[0]) * sim.dt * self.every
         outputs, out_names = sim._outputs(R, left, energy)
         X = R[:, :len(sim.state_names)]
-        return SimulationResult(time, X.T, outputs.T, cmd[None, :], sim.state_names, out_names,
+        return SimulationResult(time, X.T, outputs.T, held[None, :], sim.state_names, out_names,
                                 sim.input_names, info)
 
 

@@ -127,3 +127,42 @@ def test_cli_result_files_carry_provenance_and_repeat_bit_identically(tmp_path, 
     assert info["scenario_hash"] == file_hash(models_dir() / f"{scenario}.toml")
     if scenario != "msd_pendulum":
         assert len(info["model_hash"]) == 64
+
+
+def test_one_hour_closed_loop_duty_cycle_does_not_drift():
+    """One hour of back-and-forth 8 m transfers (60 cycles, 30 s each way) under a PD + swing
+    feedback (Ts = 0.1 s) through an acceleration drive (|a| <= 1 m/s^2, |v| <= 1 m/s), recorded
+    every 20th step: each arrival is as accurate as the first (no drift: spread < 1e-8 m), the
+    limits hold; and memory is flat: a traced 10-minute run allocates at most its recorded
+    result plus a constant (the history is streamed into the decimated record)."""
+    import tracemalloc
+
+    from gantryctl import Drive, Initial, RigidCrane, load_crane_params
+
+    class Duty:
+        inputs = ("a_x",)
+        sensors = ("x_T", "x_T_dot", "theta", "theta_dot")
+        sample_time = 0.1
+
+        def __call__(self, t, y):
+            r = 10.0 if int(t // 30.0) % 2 == 0 else 2.0
+            return 0.6 * (r - y[0]) - 1.6 * y[1] + 4.0 * y[3]
+
+    crane = load_crane_params(variant="chapter6")
+    sim = RigidCrane(crane, 0.005, drive=Drive("acceleration", a_max=1.0, v_max=1.0), planar=True, length=12.0)
+    res = sim.run(Initial(x_T=2.0), 3600.0, controller=Duty(), record_every=20)
+    ends = np.arange(1, 121) * 30.0 - 0.1
+    idx = np.searchsorted(res.time, ends) - 1
+    target = np.where(np.arange(120) % 2 == 0, 10.0, 2.0)
+    err = np.abs(res["x_T"][idx] - target)
+    assert err.max() < 1e-4  # observed 2.3e-5 m before each reversal
+    assert err.max() - err.min() < 1e-8  # the same every cycle
+    assert np.degrees(np.abs(res["theta"][idx])).max() < 1e-3
+    assert np.abs(res["x_T_ddot"]).max() <= 1.0 + 1e-9 and np.abs(res["x_T_dot"]).max() <= 1.0 + 1e-9
+    tracemalloc.start()
+    short = sim.run(Initial(x_T=2.0), 600.0, controller=Duty(), record_every=20)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    recorded = (short.states.nbytes + short.outputs.nbytes + short.inputs.nbytes)
+    unrecorded = 120_000 * (short.states.shape[0] + short.outputs.shape[0]) * 8
+    assert peak < 3 * recorded + 4 * 2**20 < unrecorded, (peak, recorded, unrecorded)
