@@ -63,7 +63,11 @@ def build_parser(only=...):
     -------
     argparse.ArgumentParser
     """
-    p = argparse.ArgumentParser(prog="gantryctl", description="Flexible gantry crane modelling and control.")
+    p = argparse.ArgumentParser(prog="gantryctl", description="Flexible gantry crane modelling and control.",
+                                epilog="Exit codes: 0 success, 2 bad input (one line on stderr), 1 internal error, "
+                                       "130 Ctrl-C, 143 SIGTERM, 141 closed output pipe.")
+    # handled (and removed from the arguments) by errors.guarded_main; listed for --help
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
     for name, help_ in COMMANDS.items():
         if only is not ... and name != only:
