@@ -239,23 +239,29 @@ def _case2_moving_dofs(model: FEModel, top: TopBeam):
     return model.free_index(model.element_dofs[top.elements])
 
 
-def _case2_schedule(top: TopBeam, trajectory: Trajectory, dt, t0, kind, mass, P_static, g):
-    """``schedule(k0, k1)`` for the Newmark solver: loads and blocks at levels k0..k1-1."""
+def _case2_schedule(top: TopBeam, trajectory: Trajectory, dt, t0, kind, mass, P_static, g, t_off=math.inf):
+    """``schedule(k0, k1)`` for the Newmark solver: loads and blocks at levels k0..k1-1.
+
+    From ``t_off`` on (the load has left the beam) the frame vibrates freely: no load, no
+    moving mass (the blocks sit, zero, on the end element)."""
     e_y = np.array([0.0, 1.0, 0.0])
 
     def schedule(k0, k1):
         t = t0 + dt * np.arange(k0, k1)
         x, xd, xdd = trajectory(t)
+        on = (t < t_off).astype(float)
+        x = np.where(on > 0, x, np.clip(x, 0.0, top.length))
         k, Ng, dNg, ddNg = top.shape_functions(x, t)
         if kind == "force":
-            f = np.einsum("nij,i->nj", Ng, P_static)
+            f = np.einsum("nij,i->nj", Ng, P_static) * on[:, None]
             return MovingChunk(elem=k, f=f)
         # external load of the moving mass: weight and the trolley's own acceleration
         # along the beam (Eq. 57a): P = -m g e_y - m x_ddot e
         P = -mass * g * e_y[None, :] - mass * xdd[:, None] * top.direction[None, :]
-        f = np.einsum("nij,ni->nj", Ng, P)
+        f = np.einsum("nij,ni->nj", Ng, P) * on[:, None]
         U, Vm, Vc, Vk = moving_mass_factors(Ng, dNg, ddNg, mass, xd, xdd)
-        return MovingChunk(elem=k, f=f, U=U, Vm=Vm, Vc=Vc, Vk=Vk)
+        return MovingChunk(elem=k, f=f, U=U, Vm=Vm * on[:, None, None], Vc=Vc * on[:, None, None],
+                           Vk=Vk * on[:, None, None])
 
     return schedule
 
@@ -405,7 +411,19 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
             i = int(np.argmax(~np.isfinite(arr)))
             raise GantryError(f"trajectory gives a non-finite {name} at t = {t[i]:.6g} s", field="trajectory",
                               value=float(arr[i]), expected="finite values")
-    kel, _ = top.locate(x, t)
+    # a load that leaves the beam before t_end: the frame's free vibration is recorded after
+    tol = 1e-9 * top.length
+    off = np.flatnonzero((x < -tol) | (x > top.length + tol))
+    t_off = math.inf
+    if off.size:
+        i_off = int(off[0])
+        t_off = float(t[i_off])
+        if not np.all(np.isfinite(t)) or i_off == 0:
+            raise GantryError("the trolley starts off the top beam", field="trajectory.x0", value=float(x[0]),
+                              expected=f"0 <= x0 <= {top.length:g} m along the top beam")
+    on = t < t_off
+    x_on = np.where(on, x, np.clip(x, 0.0, top.length))
+    kel, _ = top.locate(x_on, t)
     # damping
     if rayleigh is not None:
         try:
@@ -431,7 +449,7 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
     q0 = None
     if initial == "static":
         q0 = _static_vector(model, top, lu_K, x[0], t[0], P)
-    schedule = _case2_schedule(top, trajectory, dt, 0.0, kind, m, P, g)
+    schedule = _case2_schedule(top, trajectory, dt, 0.0, kind, m, P, g, t_off)
     update, bar = _progress_bar(progress, ns, model.n_free, label)
     try:
         run = nsolver.run(ns, schedule, q0=q0, out_dofs=out_free, method=method, progress=update,
@@ -440,7 +458,7 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
         if bar is not None:
             bar.close()
     seconds = _time.perf_counter() - t_wall
-    static = _case2_static(model, top, lu_K, x, t, P, out_free)
+    static = _case2_static(model, top, lu_K, x_on, t, P, out_free) * on[:, None]
     k = len(labels)
     out = run.out.reshape(ns + 1, k + 1, 3)
     st = static.reshape(ns + 1, k + 1, 3)
@@ -451,11 +469,13 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
         "beta": consts.beta, "gamma": consts.gamma, "damping_ratio": zeta, "rayleigh_alpha": alpha,
         "rayleigh_beta": bcoef, "rayleigh_omegas": list(omegas), "method": method, "solver": nsolver.solver,
         "initial": initial, "seconds": seconds, "cp_node": frame.node_labels[frame.cp_node],
+        "exit_time": None if math.isinf(t_off) else t_off,
     }
     return SimResult(case=f"II-{kind}", label=label or kind, time=t, x_T=x, cp=out[:, 0].copy(),
                      cp_static=st[:, 0].copy(), node_labels=labels, nodes=out[:, 1:].copy(),
                      nodes_static=st[:, 1:].copy(),
-                     series={"x_T_dot": xd, "x_T_ddot": xdd, "element": kel.astype(np.int32)}, meta=meta,
+                     series={"x_T_dot": xd, "x_T_ddot": xdd, "element": kel.astype(np.int32),
+                             "on_beam": on.astype(np.int8)}, meta=meta,
                      states=run.states)
 
 

@@ -414,10 +414,10 @@ def test_bad_inputs_name_the_field(beam, kw, field):
 
 
 def test_trajectory_leaving_the_beam_says_where_and_when(beam):
-    with pytest.raises(GantryError) as exc:
-        simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-3, t_end=2.0)
-    msg = str(exc.value)
-    assert exc.value.field == "trajectory" and "right end" in msg and "t = 1.334 s" in msg
+    # past the exit the load is off and the beam's free vibration is recorded (issue 8: it
+    # used to be an error); the result says when the load left
+    r = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-3, t_end=2.0)
+    assert r.meta["exit_time"] == pytest.approx(1.334, abs=1e-9) and r.time[-1] == pytest.approx(2.0)
     with pytest.raises(GantryError, match="t_end is needed"):
         simulate_moving_load(beam, Trapezoidal(0.0, 0.1, 1.0, 1.0, 1.0), mass=1.0, dt=1e-3)
 
@@ -447,3 +447,40 @@ def test_non_finite_state_stops_with_time_and_dofs(beam):
     with pytest.raises(SimulationError) as exc:
         simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=5e-3, t_end=1.3, beta=0.01)
     assert exc.value.field == "state" and "blew up at t = " in str(exc.value)
+
+
+def fryba_midspan_with_free_vibration(t, V, frame, P, n_modes=400):
+    """Fryba's series while the force crosses (t <= L/V), then each mode's free vibration
+    from its state at the exit (undamped): the beam's response after the load has left."""
+    mat, sec = frame.materials[0], frame.sections[0]
+    L = frame.top_beam_length
+    mu = mat.rho * sec.A
+    t1 = L / V
+    w = np.zeros_like(t)
+    for j in range(1, n_modes + 1):
+        wj = (j * np.pi / L) ** 2 * math.sqrt(mat.E * sec.Iz / mu)
+        Om = j * np.pi * V / L
+        c = 2 * P / (mu * L) / (wj**2 - Om**2)
+        q = lambda tt: c * (np.sin(Om * tt) - Om / wj * np.sin(wj * tt))  # noqa: E731
+        q1, qd1 = q(t1), c * (Om * math.cos(Om * t1) - Om * math.cos(wj * t1))
+        qj = np.where(t <= t1, q(np.minimum(t, t1)), q1 * np.cos(wj * (t - t1)) + qd1 / wj * np.sin(wj * (t - t1)))
+        w += qj * math.sin(j * np.pi / 2)
+    return -w
+
+
+def test_free_vibration_after_the_load_leaves_the_beam(beam):
+    """t_end past the exit (issue 8): the load is removed at L/V and the frame's free vibration
+    is recorded; midspan within 1 % of the peak of Fryba's series continued mode by mode in
+    free vibration, the part on the beam identical to a run that stops at the exit."""
+    V, P = 0.75, weight_force(10.0, G)
+    t1 = 1.0 / V
+    r = simulate_moving_load(beam, ConstantVelocity(0.0, V), force=P, dt=1e-4, t_end=2 * t1)
+    w = fryba_midspan_with_free_vibration(r.time, V, beam, 10.0 * G)
+    assert np.abs(r.cp[:, 1] - w).max() / np.abs(w).max() < 0.01
+    assert r.meta["exit_time"] == pytest.approx(t1, abs=2e-4)
+    on = r.series["on_beam"].astype(bool)
+    assert on[r.time < t1 - 2e-4].all() and not on[r.time > t1 + 2e-4].any()
+    assert np.all(r.cp_static[~on] == 0.0)
+    short = simulate_moving_load(beam, ConstantVelocity(0.0, V), force=P, dt=1e-4)
+    n = short.time.size
+    np.testing.assert_array_equal(r.cp[:n - 1], short.cp[:n - 1])
