@@ -469,7 +469,7 @@ def test_cli_text_json_and_npz(capsys, tmp_path):
     assert main(["linearize", "thesis_frame", "--at", "3", "--mp", "700", "--lp", "3", "--json"]) == 0
     js = json.loads(capsys.readouterr().out)
     assert js["crane"]["m_p"] == 700.0 and js["crane"]["l_p"] == 3.0
-    for argv, field in ((["--at", "13"], "s"), (["--at", "3", "--modes", "0"], "n_modes"),
+    for argv, field in ((["--at", "13"], "s"), (["--at", "3", "--modes", "0"], "--modes"),
                         (["--at", "3", "--outputs", "x_T,bogus"], "outputs")):
         assert main(["linearize", "thesis_frame", *argv]) == 2
         assert field in capsys.readouterr().err
