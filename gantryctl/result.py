@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import GantryError
 
-__all__ = ["SimulationResult", "atomic_write", "check_writable", "file_hash"]
+__all__ = ["SimulationResult", "atomic_write", "check_writable", "file_hash", "params_hash", "save_arrays"]
 
 
 def file_hash(path):
@@ -38,6 +38,49 @@ def file_hash(path):
         Hex digest.
     """
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def params_hash(obj):
+    """SHA-256 of a parameter dataclass (a ``Frame``, ``CraneParams``, ...), arrays by value.
+
+    Results carry it beside the parameters, so a report can tell whether two results come
+    from the same model even when no model file was involved.
+
+    Parameters
+    ----------
+    obj : dataclass instance
+        Frozen parameter object (nested dataclasses, tuples and arrays allowed).
+
+    Returns
+    -------
+    str
+        Hex digest.
+    """
+    h = hashlib.sha256()
+
+    def feed(o):
+        if dataclasses.is_dataclass(o) and not isinstance(o, type):
+            h.update(type(o).__name__.encode())
+            for f in dataclasses.fields(o):
+                h.update(f.name.encode())
+                feed(getattr(o, f.name))
+        elif isinstance(o, np.ndarray):
+            h.update(str(o.dtype).encode() + str(o.shape).encode())
+            h.update(np.ascontiguousarray(o).tobytes())
+        elif isinstance(o, (tuple, list)):
+            h.update(b"[")
+            for v in o:
+                feed(v)
+            h.update(b"]")
+        elif isinstance(o, dict):
+            for k in sorted(o, key=str):
+                h.update(str(k).encode())
+                feed(o[k])
+        else:
+            h.update(repr(o).encode())
+
+    feed(obj)
+    return h.hexdigest()
 
 
 def check_writable(path, *, field="out", suffixes=None):

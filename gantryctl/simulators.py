@@ -39,7 +39,7 @@ from .errors import GantryError, SimulationError, check_positive
 from .guards import check_result, check_run_size, check_swing_step
 from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .params import Drive, Initial
-from .result import SimulationResult
+from .result import SimulationResult, params_hash
 
 __all__ = ["SimState", "Simulator", "RigidCrane", "ReducedCrane", "MEMORY_LIMIT_BYTES", "switch_times_of"]
 
@@ -843,7 +843,9 @@ class ReducedCrane(Simulator):
         b = self.plant.basis
         return {"n_modes": self.plant.n_modes, "method": self.method, "planar": self.plant.planar,
                 "rigid_cable": self.plant.rigid_cable, "length": self.length,
-                "frequencies_hz": [] if b is None else [float(f) for f in b.frequencies_hz]}
+                "frequencies_hz": [] if b is None else [float(f) for f in b.frequencies_hz],
+                "frame": None if b is None else b.frame.name,
+                "frame_hash": None if b is None else params_hash(b.frame)}
 
     def initial_state(self, initial: Initial):
         """The plant state of ``initial``: frame undeformed (``"rest"``) or in static equilibrium.
@@ -1113,8 +1115,10 @@ class FECrane(Simulator):
                              + ("contact_fx", "contact_fy", "contact_fz"))
 
     def _info(self):
+        fr = self.fem.frame
         return {"flexibility": self.flexibility, "damping": self.damping, "coupling": self.coupling,
-                "planar": self.planar, "length": self.length, "n_free": int(self.sim.n)}
+                "planar": self.planar, "length": self.length, "n_free": int(self.sim.n), "frame": fr.name,
+                "frame_hash": params_hash(fr)}
 
     def _check_sample_time(self, Ts):
         r = Ts / self.dt

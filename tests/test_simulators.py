@@ -242,3 +242,16 @@ def test_noise_is_seeded(crane):
     c = sim.run(Initial(x_T=1.0), 1.0, controller=pd, noise={"x_T": 1e-3}, seed=4)
     np.testing.assert_array_equal(a.outputs, b.outputs)
     assert np.max(np.abs(a["f_drive"] - c["f_drive"])) > 0.1
+
+
+def test_results_carry_version_parameters_and_frame_hash(frame, crane, sims):
+    """Every result names its gantryctl version, crane, drive, dt and (frame simulators) the
+    frame with a hash of its parameters: equal frames hash equal, a changed section does not."""
+    from gantryctl.result import params_hash
+
+    res = sims["full-fe"].run(Initial(x_T=2.0), 0.02)
+    assert res.info["gantryctl"] and res.info["crane"]["m_p"] == crane.m_p and res.info["dt"] == DT
+    assert res.info["frame_hash"] == params_hash(frame)
+    stiffer = frame.replace(sections=tuple(s.scaled(2.0) for s in frame.sections))
+    assert params_hash(stiffer) != params_hash(frame)
+    assert sims["reduced"].run(Initial(x_T=2.0), 0.02).info["frame_hash"] == params_hash(frame)
