@@ -576,8 +576,12 @@ def execute_run(job):
     rec = {"format": RUN_FORMAT, "key": job["key"], "index": job["index"], "kind": job["kind"],
            "params": job["params"], "status": "ok", "error": None, "error_type": None, "metrics": {}}
     try:
+        from threadpoolctl import threadpool_limits
+
         fn = _resolve(job["run"])
-        out = fn(job["doc"])
+        # one BLAS thread in any worker (a Dask worker's environment may not pin it)
+        with threadpool_limits(1):
+            out = fn(job["doc"])
         rec["metrics"] = {str(k): _clean(v) for k, v in dict(out).items()}
     except Exception as exc:  # noqa: BLE001 - any failure of one run is recorded, the sweep goes on
         rec["status"] = "error"
