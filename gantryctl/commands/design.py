@@ -4,6 +4,10 @@
 where DESIGN is a design file or a shipped name (``zvdd_thesis``, ``pid_tuned``, ...);
 ``benchmark`` runs every design the benchmark file lists. Prints the metrics table
 (``--json``: the metrics, ``TransferMetrics.to_dict()`` keys, per design and plant).
+
+Exit status: 0 when every row ran, 1 when a row FAILED (left the beam, diverged: the
+shipped benchmark's thesis-faithful PID and FLC rows do, see docs/control_benchmark.md),
+2 for bad input.
 """
 
 from __future__ import annotations
