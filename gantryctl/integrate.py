@@ -10,9 +10,12 @@ and on NumPy arrays alike.
 
 from __future__ import annotations
 
-from .errors import GantryError
+import numpy as np
+import scipy.linalg as sla
 
-__all__ = ["METHODS", "tableau", "rk_step", "RK4_STAGE_SAMPLE"]
+from .errors import GantryError, check_positive
+
+__all__ = ["METHODS", "tableau", "rk_step", "RK4_STAGE_SAMPLE", "zoh"]
 
 #: Fixed-step methods.
 METHODS = ("rk4", "dop853")
@@ -76,3 +79,31 @@ def rk_step(f, x, h, method="rk4", k1=None):
                 xi = xi + (h * A[i][j]) * ks[j]
         ks.append(f(xi, i))
     return x + h * sum(bi * ki for bi, ki in zip(b, ks) if bi != 0.0)
+
+
+def zoh(A, B, sample_time):
+    """Zero-order-hold discretisation (exact for inputs held over each sample).
+
+    One block matrix exponential, ``expm([[A, B], [0, 0]] Ts)``; the discretisation of every
+    sampled-data design (LQR, Kalman filter, MPC).
+
+    Parameters
+    ----------
+    A : array_like
+        Continuous state matrix ``(n, n)`` [1/s].
+    B : array_like
+        Continuous input matrix ``(n, m)``.
+    sample_time : float
+        Sample time [s], > 0.
+
+    Returns
+    -------
+    Ad, Bd : numpy.ndarray
+        ``expm(A Ts)`` and ``int_0^Ts expm(A t) dt B``.
+    """
+    Ts = check_positive("sample_time", sample_time, unit="s")
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    n, m = B.shape
+    E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * Ts)
+    return E[:n, :n], E[:n, n:]

@@ -27,9 +27,9 @@ import dataclasses
 import math
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..errors import GantryError, check_positive
+from ..integrate import zoh as c2d_zoh  # noqa: F401 (re-exported: the one ZOH)
 from .base import INPUT_NAMES
 
 __all__ = [
@@ -191,31 +191,6 @@ def design_plant(frame, crane, modes, *, n_candidates=None, outputs=("x_T", "the
 # ----------------------------------------------------------------------------------------
 # discrete-time tools
 # ----------------------------------------------------------------------------------------
-def c2d_zoh(A, B, Ts):
-    """Zero-order-hold discretisation by the block matrix exponential.
-
-    Parameters
-    ----------
-    A : array_like
-        Continuous state matrix ``(n, n)`` [1/s].
-    B : array_like
-        Input matrix ``(n, m)``.
-    Ts : float
-        Sample time [s] (> 0).
-
-    Returns
-    -------
-    Ad, Bd : numpy.ndarray
-    """
-    Ts = check_positive("sample_time", Ts, unit="s")
-    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
-    n, m = B.shape
-    E = np.zeros((n + m, n + m))
-    E[:n, :n], E[:n, n:] = A, B
-    F = sla.expm(E * Ts)
-    return F[:n, :n], F[:n, n:]
-
-
 def pbh_uncontrollable(Ad, Bd, *, radius=1.0, tol=1e-9):
     """Eigenvalues of ``Ad`` with ``|z| >= radius`` that ``Bd`` cannot move (PBH test).
 

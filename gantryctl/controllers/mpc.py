@@ -43,6 +43,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import GantryError, check_positive
+from ..integrate import zoh  # noqa: F401 (re-exported: the one ZOH)
 
 __all__ = ["MPCSolution", "LinearMPC", "NonlinearMPC", "zoh", "ipm_qp_function"]
 
@@ -57,31 +58,6 @@ _QP_OPTS = {
              "error_on_fail": False},
     "highs": {"highs": {"output_flag": False}, "error_on_fail": False},
 }
-
-
-def zoh(A, B, sample_time):
-    """Zero-order-hold discretisation (exact for inputs held over each sample).
-
-    Parameters
-    ----------
-    A : array_like
-        Continuous state matrix ``(n, n)`` [1/s].
-    B : array_like
-        Continuous input matrix ``(n, m)``.
-    sample_time : float
-        Sample time [s], > 0.
-
-    Returns
-    -------
-    Ad, Bd : numpy.ndarray
-        ``expm(A Ts)`` and ``int_0^Ts expm(A t) dt B``.
-    """
-    Ts = check_positive("sample_time", sample_time, unit="s")
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
-    n, m = B.shape
-    E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * Ts)
-    return E[:n, :n], E[:n, n:]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
