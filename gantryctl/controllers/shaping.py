@@ -407,8 +407,27 @@ def _first_crossing(g, grid, brentq):
 # ----------------------------------------------------------------------------------------
 # references and shaped commands
 # ----------------------------------------------------------------------------------------
+class _Switching:
+    """``switches_in`` for inputs that declare ``switch_times`` (piecewise-constant parts)."""
+
+    def switches_in(self, t0, t1):
+        """Switch times strictly inside ``(t0, t1)`` [s], for a simulator that splits a step.
+
+        Parameters
+        ----------
+        t0, t1 : float
+            Interval ends [s].
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        s = np.asarray(self.switch_times, dtype=float)
+        return s[(s > t0) & (s < t1)]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class PiecewiseConstant:
+class PiecewiseConstant(_Switching):
     """A right-continuous piecewise-constant signal of time.
 
     ``u(t) = rest`` for ``t < breaks[0]``, ``values[k]`` for
@@ -451,21 +470,6 @@ class PiecewiseConstant:
         """Times where the signal jumps [s] (the breakpoints)."""
         return self.breaks
 
-    def switches_in(self, t0, t1):
-        """Switch times strictly inside ``(t0, t1)`` [s], for a simulator that splits a step.
-
-        Parameters
-        ----------
-        t0, t1 : float
-            Interval ends [s].
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        b = self.breaks
-        return b[(b > t0) & (b < t1)]
-
     def __call__(self, t):
         """The value at time(s) ``t`` [s] (right-continuous; vectorised)."""
         t = np.asarray(t, dtype=float)
@@ -501,7 +505,7 @@ class _LinearSamples:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class ShapedCommand:
+class ShapedCommand(_Switching):
     """A shaped command ``u_s(t) = sum_i A_i u(t - t_i)`` of an arbitrary reference.
 
     Returned by :meth:`Shaper.shape` for a callable reference. Before its start
@@ -538,21 +542,6 @@ class ShapedCommand:
         """Times where the shaped command may jump or kink [s]: the impulse times, plus the
         reference's own ``switch_times`` shifted by every impulse time."""
         return self._switch
-
-    def switches_in(self, t0, t1):
-        """Switch times strictly inside ``(t0, t1)`` [s].
-
-        Parameters
-        ----------
-        t0, t1 : float
-            Interval ends [s].
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        s = self._switch
-        return s[(s > t0) & (s < t1)]
 
     def _ref(self, tau):
         try:
