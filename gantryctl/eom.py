@@ -553,8 +553,6 @@ class CraneModel:
     def __init__(self, field, options):
         self.field = field
         self.options = options
-        self._lock = threading.Lock()
-        self._integrators = {}
         self._build()
 
     # -- construction -------------------------------------------------------------------
@@ -761,106 +759,6 @@ class CraneModel:
         if not self.options.jit:
             return {}
         return {"jit": True, "compiler": "shell", "jit_options": {"compiler": "gcc", "flags": ["-O2", "-w"]}}
-
-    # -- multi-step integration -----------------------------------------------------------
-    def integrator(self, n_steps, substeps=1):
-        """A Function integrating ``n_steps`` RK4 steps of ``rhs`` inside CasADi.
-
-        Parameters
-        ----------
-        n_steps : int
-            Number of output samples.
-        substeps : int, optional
-            RK4 substeps per sample (each of length ``dt / substeps``); ``u`` is held
-            over a sample.
-
-        Returns
-        -------
-        casadi.Function
-            ``(x0, U, p, ps, dt) -> X`` with ``U`` of shape ``3 x n_steps`` (input held
-            over sample k), ``dt`` the sample time [s] and ``X`` of shape
-            ``n_x x n_steps`` (the states at ``t = dt, 2 dt, ..., n_steps dt``). Built once
-            per ``(n_steps, substeps)`` and cached on the model.
-        """
-        n = _check_count("n_steps", n_steps)
-        m = _check_count("substeps", substeps)
-        key = (n, m)
-        with self._lock:
-            fun = self._integrators.get(key)
-            if fun is not None:
-                return fun
-            x = ca.SX.sym("x", self.n_x)
-            u = ca.SX.sym("u", 3)
-            p = ca.SX.sym("p", self.n_p)
-            ps = ca.SX.sym("ps", self.n_ps)
-            dt = ca.SX.sym("dt")
-            xk = x
-            for _ in range(m):
-                xk = self.rk4_step(xk, u, p, ps, dt / m)
-            sample = ca.Function("sample", [x, u, p, ps, dt], [xk])
-            acc = sample.mapaccum("acc", n)
-            X0 = ca.MX.sym("x0", self.n_x)
-            U = ca.MX.sym("U", 3, n)
-            P = ca.MX.sym("p", self.n_p)
-            PS = ca.MX.sym("ps", self.n_ps)
-            DT = ca.MX.sym("dt")
-            X = acc(X0, U, ca.repmat(P, 1, n), ca.repmat(PS, 1, n), ca.repmat(DT, 1, n))
-            fun = ca.Function(f"integrate_{n}x{m}", [X0, U, P, PS, DT], [X],
-                              ["x0", "U", "p", "ps", "dt"], ["X"], self._fun_opts())
-            self._integrators[key] = fun
-            return fun
-
-    def simulate(self, x0, U, p, ps=None, *, dt, substeps=1, chunk=1000):
-        """Integrate the monolithic model with held inputs, in chunks inside CasADi.
-
-        CasADi's construction time of a ``mapaccum`` grows with its length, so long runs
-        call a cached ``integrator(chunk, substeps)`` repeatedly (one Python call per
-        ``chunk`` samples, ~negligible overhead).
-
-        Parameters
-        ----------
-        x0 : array_like
-            Initial state ``(q, qd)``, length ``n_x``.
-        U : array_like
-            Inputs, shape ``(3, N)``: sample k holds ``U[:, k]`` over ``[k dt, (k+1) dt)``.
-        p : array_like
-            Parameters (``pack_params``).
-        ps : array_like, optional
-            Support parameters (``pack_support``); zero support matrices if omitted.
-        dt : float
-            Sample time [s], > 0.
-        substeps : int, optional
-            RK4 substeps per sample.
-        chunk : int, optional
-            Samples per CasADi call.
-
-        Returns
-        -------
-        numpy.ndarray
-            States, shape ``(n_x, N + 1)``, column 0 is ``x0``.
-        """
-        dt = check_positive("dt", dt, unit="s")
-        U = np.atleast_2d(np.asarray(U, dtype=float))
-        if U.shape[0] != 3:
-            raise GantryError("inputs must have 3 rows (u0, f_z, f_h)", field="U", value=U.shape,
-                              expected="(3, N)")
-        x0 = np.asarray(x0, dtype=float).ravel()
-        if x0.size != self.n_x:
-            raise GantryError("wrong state length", field="x0", value=x0.size, expected=str(self.n_x))
-        ps = self.pack_support() if ps is None else np.asarray(ps, dtype=float).ravel()
-        n_total = U.shape[1]
-        chunk = _check_count("chunk", chunk)
-        out = np.empty((self.n_x, n_total + 1))
-        out[:, 0] = x0
-        k = 0
-        xk = x0
-        while k < n_total:
-            n = min(chunk, n_total - k)
-            X = np.asarray(self.integrator(n, substeps)(xk, U[:, k:k + n], p, ps, dt))
-            out[:, k + 1:k + 1 + n] = X
-            xk = X[:, -1]
-            k += n
-        return out
 
     # -- numeric helpers ----------------------------------------------------------------
     def pack_params(self, params, field_params=None):

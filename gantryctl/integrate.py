@@ -10,12 +10,14 @@ and on NumPy arrays alike.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import scipy.linalg as sla
 
 from .errors import GantryError, check_positive
 
-__all__ = ["METHODS", "tableau", "rk_step", "RK4_STAGE_SAMPLE", "zoh"]
+__all__ = ["METHODS", "tableau", "rk_step", "RK4_STAGE_SAMPLE", "zoh", "held_integrator", "simulate_held"]
 
 #: Fixed-step methods.
 METHODS = ("rk4", "dop853")
@@ -107,3 +109,124 @@ def zoh(A, B, sample_time):
     n, m = B.shape
     E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * Ts)
     return E[:n, :n], E[:n, n:]
+
+
+#: Multi-step Functions built by :func:`held_integrator`, per (step Function, n, substeps).
+_HELD = {}
+_HELD_LOCK = threading.Lock()
+
+
+def _count(name, value):
+    if not isinstance(value, (int, np.integer)) or value < 1:
+        raise GantryError("must be a positive integer", field=name, value=value, expected="integer >= 1")
+    return int(value)
+
+
+def held_integrator(step, n_steps, substeps=1, opts=None):
+    """A CasADi Function rolling ``n_steps`` samples of a one-step Function (``mapaccum``).
+
+    The time loop stays inside CasADi: one call from Python integrates every sample
+    (a call costs ~15 us, so a per-step loop in Python would dominate).
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, u, p, ps, dt) -> x_next``: one step with ``u`` held, e.g.
+        :attr:`gantryctl.eom.CraneModel.rk4_step`.
+    n_steps : int
+        Number of output samples.
+    substeps : int, optional
+        Steps per sample (each of length ``dt / substeps``); ``u`` is held over a sample.
+    opts : dict, optional
+        CasADi Function options (e.g. the model's JIT options).
+
+    Returns
+    -------
+    casadi.Function
+        ``(x0, U, p, ps, dt) -> X`` with ``U`` of shape ``n_u x n_steps`` (input held over
+        sample k), ``dt`` the sample time [s] and ``X`` of shape ``n_x x n_steps`` (the
+        states at ``t = dt, 2 dt, ..., n_steps dt``). Built once per ``(step, n_steps,
+        substeps)`` and cached.
+    """
+    import casadi as ca
+
+    n = _count("n_steps", n_steps)
+    m = _count("substeps", substeps)
+    key = (id(step), n, m, repr(sorted((opts or {}).items())))
+    with _HELD_LOCK:
+        hit = _HELD.get(key)
+        if hit is not None and hit[0] is step:
+            return hit[1]
+        n_x, n_u, n_p, n_ps = (step.size1_in(i) for i in range(4))
+        x = ca.SX.sym("x", n_x)
+        u = ca.SX.sym("u", n_u)
+        p = ca.SX.sym("p", n_p)
+        ps = ca.SX.sym("ps", n_ps)
+        dt = ca.SX.sym("dt")
+        xk = x
+        for _ in range(m):
+            xk = step(xk, u, p, ps, dt / m)
+        sample = ca.Function("sample", [x, u, p, ps, dt], [xk])
+        acc = sample.mapaccum("acc", n)
+        X0 = ca.MX.sym("x0", n_x)
+        U = ca.MX.sym("U", n_u, n)
+        P = ca.MX.sym("p", n_p)
+        PS = ca.MX.sym("ps", n_ps)
+        DT = ca.MX.sym("dt")
+        X = acc(X0, U, ca.repmat(P, 1, n), ca.repmat(PS, 1, n), ca.repmat(DT, 1, n))
+        fun = ca.Function(f"integrate_{n}x{m}", [X0, U, P, PS, DT], [X], ["x0", "U", "p", "ps", "dt"], ["X"],
+                          dict(opts or {}))
+        _HELD[key] = (step, fun)  # the step is kept alive, so its id stays unique
+        return fun
+
+
+def simulate_held(step, x0, U, p, ps, *, dt, substeps=1, chunk=1000):
+    """Integrate a one-step Function with held inputs, in chunks inside CasADi.
+
+    CasADi's construction time of a ``mapaccum`` grows with its length, so long runs call a
+    cached :func:`held_integrator` of ``chunk`` samples repeatedly (one Python call per
+    ``chunk`` samples).
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, u, p, ps, dt) -> x_next``, e.g. :attr:`gantryctl.eom.CraneModel.rk4_step`.
+    x0 : array_like
+        Initial state, length ``n_x``.
+    U : array_like
+        Inputs, shape ``(n_u, N)``: sample k holds ``U[:, k]`` over ``[k dt, (k+1) dt)``.
+    p, ps : array_like
+        Parameter vectors of ``step`` (for the crane: ``pack_params`` and ``pack_support``).
+    dt : float
+        Sample time [s], > 0.
+    substeps : int, optional
+        Steps per sample.
+    chunk : int, optional
+        Samples per CasADi call.
+
+    Returns
+    -------
+    numpy.ndarray
+        States, shape ``(n_x, N + 1)``, column 0 is ``x0``.
+    """
+    dt = check_positive("dt", dt, unit="s")
+    n_x, n_u = step.size1_in(0), step.size1_in(1)
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    if U.shape[0] != n_u:
+        raise GantryError(f"inputs must have {n_u} rows", field="U", value=U.shape, expected=f"({n_u}, N)")
+    x0 = np.asarray(x0, dtype=float).ravel()
+    if x0.size != n_x:
+        raise GantryError("wrong state length", field="x0", value=x0.size, expected=str(n_x))
+    n_total = U.shape[1]
+    chunk = _count("chunk", chunk)
+    out = np.empty((n_x, n_total + 1))
+    out[:, 0] = x0
+    k = 0
+    xk = x0
+    while k < n_total:
+        n = min(chunk, n_total - k)
+        X = np.asarray(held_integrator(step, n, substeps)(xk, U[:, k:k + n], p, ps, dt))
+        out[:, k + 1:k + 1 + n] = X
+        xk = X[:, -1]
+        k += n
+    return out

@@ -17,6 +17,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from gantryctl import eom
+from gantryctl.integrate import held_integrator, simulate_held
 from gantryctl.errors import GantryError
 
 RTOL = 1e-12  # round-off level for identities evaluated at O(1) random states
@@ -686,7 +687,7 @@ def test_energy_conserved_free_trolley_spherical_pendulum_100s(rigid_cable):
     scale = E0 - E_rest  # energy above the hanging rest state
     assert scale > 10.0
     dt, n = 1e-3, 100_000
-    X = model.simulate(x0, np.zeros((3, n)), p, ps, dt=dt, chunk=2000)
+    X = simulate_held(model.rk4_step, x0, np.zeros((3, n)), p, ps, dt=dt, chunk=2000)
     En = np.asarray(model.total_energy.map(n + 1)(X, p, ps)).ravel()
     drift_rk4 = np.max(np.abs(En - E0)) / scale
     assert drift_rk4 < 1e-8
@@ -755,14 +756,15 @@ def test_integrator_equals_repeated_rk4_steps_and_is_fourth_order():
     ps = model.pack_support([[3.0]], [[20.0]], [[5000.0]])
     x0 = np.array([1e-6, 0.0, math.radians(5), 0, 0, 0, 0, 0])
     U = np.vstack([np.sin(np.linspace(0, 3, 50)), np.zeros((2, 50))])
-    X = np.asarray(model.integrator(50)(x0, U, p, ps, 0.01))
+    X = np.asarray(held_integrator(model.rk4_step, 50)(x0, U, p, ps, 0.01))
     xk = x0
     for k in range(50):
         xk = np.asarray(model.rk4_step(xk, U[:, k], p, ps, 0.01)).ravel()
     np.testing.assert_allclose(X[:, -1], xk, rtol=0, atol=1e-14)
     # order: free response over 1 s with dt, dt/2, against dt/16
-    ref = model.simulate(x0, np.zeros((3, 1600)), p, ps, dt=1 / 1600)[:, -1]
-    errs = [np.max(np.abs(model.simulate(x0, np.zeros((3, n)), p, ps, dt=1 / n)[:, -1] - ref)) for n in (100, 200)]
+    ref = simulate_held(model.rk4_step, x0, np.zeros((3, 1600)), p, ps, dt=1 / 1600)[:, -1]
+    errs = [np.max(np.abs(simulate_held(model.rk4_step, x0, np.zeros((3, n)), p, ps, dt=1 / n)[:, -1] - ref))
+            for n in (100, 200)]
     assert math.log2(errs[0] / errs[1]) == pytest.approx(4.0, abs=0.3)
 
 
@@ -844,5 +846,5 @@ def test_other_bad_inputs_raise():
 def test_model_is_built_once():
     a = eom.build_crane_model(eom.element_field(), planar=True)
     b = eom.build_crane_model(eom.element_field(), planar=True)
-    assert a is b and a.integrator(10) is b.integrator(10)
+    assert a is b and held_integrator(a.rk4_step, 10) is held_integrator(b.rk4_step, 10)
     assert a.crane_names == ("x_T", "theta", "delta") and a.n_q == 15
