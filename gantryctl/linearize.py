@@ -40,7 +40,8 @@ from .errors import GantryError
 from .fe.assemble import static_solve
 from .fe.element import shape_functions
 from .io import crane_file, load_crane_params, models_dir, read_toml  # noqa: F401 (re-exported)
-from .reduce import ReducedPlant, _fe_of, _top_nodes, modal_basis
+from .basis import _fe_of, _top_nodes, modal_basis
+from .reduce import ReducedPlant
 
 
 __all__ = [

@@ -15,8 +15,8 @@ PKG = Path(__file__).resolve().parent.parent / "gantryctl"
 LAYERS = {
     0: ["gantryctl", "errors", "compiled"],
     1: ["params", "result", "fe", "fe.element", "integrate"],
-    2: ["fe.assemble", "fe.builders", "drives", "analysis"],
-    3: ["loads", "eom", "newmark", "opensees", "guards"],
+    2: ["fe.assemble", "fe.builders", "drives", "analysis", "reference"],
+    3: ["loads", "eom", "newmark", "opensees", "guards", "basis"],
     4: ["io", "coupled", "reduce"],
     5: ["linearize", "cases"],
     6: ["simulators", "simulate", "studies"],
