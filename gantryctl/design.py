@@ -36,11 +36,6 @@ import numpy as np
 
 from .errors import GantryError, SimulationError
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
-
 __all__ = ["Key", "ControllerKind", "KINDS", "SCENARIO_KEYS", "DRIVE_KEYS", "DESIGN_KEYS", "BENCHMARK_KEYS",
            "Scenario", "DesignSpec", "BenchmarkSpec", "Plan", "Row", "designs_dir", "shipped_designs",
            "resolve_design", "load_design", "load_benchmark", "load", "parse_design", "resolve_scenario",
@@ -1056,12 +1051,9 @@ def resolve_design(name_or_path, *, base=None):
 
 
 def _read(path):
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise GantryError(f"invalid TOML ({exc})", field="file", value=str(path), source=str(path)) from None
-    except OSError as exc:
-        raise GantryError(f"cannot read ({exc.strerror})", field="file", value=str(path)) from None
+    from .io import read_toml  # all input files are read (and size/encoding-checked) in io
+
+    return read_toml(path, kind="design")[0]
 
 
 def _frame_and_crane(values):

@@ -10,6 +10,7 @@ See ``docs/model_files.md``.
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from dataclasses import dataclass, field
@@ -18,16 +19,16 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GantryError
-from .fe import builders
+from .fe.builders import build_frame
 from .guards import check_frame_conditioning
-from .params import CraneParams, Frame, Material, Section
+from .params import MAX_ELEMENTS, CraneParams, Frame, FrameSpec, Material, Section, support_mask
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Model", "load_model", "parse_model", "read_toml", "models_dir", "shipped_models", "crane_file",
+__all__ = ["Model", "load_model", "parse_model", "parse_frame_spec", "read_toml", "models_dir", "shipped_models", "crane_file",
            "load_crane_params"]
 
 
@@ -159,7 +160,28 @@ def read_toml(path, *, kind="frame"):
         raise GantryError(f"is a directory, not a {what} file", field=fld, value=str(path),
                           expected="a .toml file")
     try:
-        size = p.stat().st_size
+        st = p.stat()
+    except OSError as exc:
+        raise GantryError(f"cannot read the {what} file ({exc.strerror or exc})", field=fld, value=str(path),
+                          expected="a readable .toml file") from None
+    # one command asks for the same file from several modules (scenario, frame, crane):
+    # the disk is read and the TOML parsed once; each caller gets its own copy
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    hit = _READ_CACHE.get(key)
+    if hit is None:
+        hit = _read_parse(p, st.st_size, what, fld, path)
+        if len(_READ_CACHE) > 256:
+            _READ_CACHE.clear()
+        _READ_CACHE[key] = hit
+    return copy.deepcopy(hit), p
+
+
+#: Parsed documents by (resolved path, mtime, size): a file changed on disk is read again.
+_READ_CACHE = {}
+
+
+def _read_parse(p, size, what, fld, path):
+    try:
         if size > MAX_INPUT_BYTES:
             raise GantryError(f"too large for a {what} file ({size / 2**20:.1f} MiB)", field=fld, value=str(path),
                               expected=f"a TOML file under {MAX_INPUT_BYTES // 2**20} MiB")
@@ -173,7 +195,7 @@ def read_toml(path, *, kind="frame"):
         raise GantryError(f"not a text file (byte {exc.start} is not UTF-8)", field=fld, value=str(path),
                           expected=f"a UTF-8 TOML {what} file") from None
     try:
-        return tomllib.loads(text), p
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
     except RecursionError:
@@ -210,15 +232,22 @@ _FRAME_SECTIONS = ("model", "materials", "sections", "frame")
 MAX_INPUT_BYTES = 16 * 2**20
 
 
-def parse_model(data: dict, source="<dict>") -> Model:
-    """Build a :class:`Model` from already-parsed TOML data (see :func:`load_model`).
+def parse_frame_spec(data: dict):
+    """Validate a model document into a frame spec; nothing is built.
 
     Parameters
     ----------
     data : dict
-        Parsed TOML document.
-    source : str
-        Name used for the file in messages.
+        Parsed TOML document (``[model]``, ``[materials]``, ``[sections]``, ``[frame]``).
+
+    Returns
+    -------
+    spec : FrameSpec
+        The frame as described (builder and its arguments, point masses, loads).
+    description : str
+        ``[model].description``.
+    extra : dict
+        The document's other tables (crane, scenario, ...), for the modules that own them.
     """
     root = _Table(data, "")
     root.path = ""
@@ -249,12 +278,29 @@ def parse_model(data: dict, source="<dict>") -> Model:
                               t.req("J", "number"), t.get("Ip", kind="number"))
         t.done()
     ft = root.sub("frame")
-    frame = _build_frame(ft, name, mats, secs)
+    spec = _frame_spec(ft, name, mats, secs)
     ft.done()
+    return spec, desc, {k: v for k, v in data.items() if k not in _FRAME_SECTIONS}
+
+
+def parse_model(data: dict, source="<dict>") -> Model:
+    """Build a :class:`Model` from already-parsed TOML data (see :func:`load_model`).
+
+    The file is validated completely into a :class:`~gantryctl.params.FrameSpec` first
+    (:func:`parse_frame_spec`); the FE layer then builds the frame from the spec
+    (:func:`gantryctl.fe.builders.build_frame`), and the frame's conditioning is checked.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML document.
+    source : str
+        Name used for the file in messages.
+    """
+    spec, desc, extra = parse_frame_spec(data)
+    frame = build_frame(spec)
     check_frame_conditioning(frame)
-    extra = {k: v for k, v in data.items() if k not in _FRAME_SECTIONS}
-    root.used.update(extra)
-    return Model(name=name, frame=frame, source=source, description=desc, extra=extra)
+    return Model(name=spec.name, frame=frame, source=source, description=desc, extra=extra)
 
 
 def _pick(table, key, pool, what):
@@ -265,7 +311,8 @@ def _pick(table, key, pool, what):
     return pool[v]
 
 
-def _build_frame(ft, name, mats, secs):
+def _frame_spec(ft, name, mats, secs):
+    """Validate a ``[frame]`` table into a :class:`FrameSpec` (nothing is built here)."""
     kind = ft.req("builder", "str")
     if kind == "beam":
         mat, sec = _pick(ft, "material", mats, "material"), _pick(ft, "section", secs, "section")
@@ -274,72 +321,67 @@ def _build_frame(ft, name, mats, secs):
             raise GantryError("a beam has two supports: the left and the right end", field="frame.supports",
                               value=sup, expected='[left, right], e.g. ["pinned_torsion", "roller_x"] or ["fixed", '
                                                   '"fixed"]')
-        frame = builders.beam(name, _pos(ft, "length"), _int(ft, "n_elements"), mat, sec, supports=tuple(sup))
+        for i, k in enumerate(sup):
+            support_mask(k, f"frame.supports[{i}]")
+        args = dict(length=_pos(ft, "length"), n_elements=_int(ft, "n_elements"), material=mat, section=sec,
+                    supports=tuple(sup))
     elif kind == "portal":
-        frame = builders.portal(name, _pos(ft, "span"), _pos(ft, "height"), _int(ft, "n_top"), _int(ft, "n_leg"),
-                                _pick(ft, "material", mats, "material"), _pick(ft, "leg_section", secs, "section"),
-                                _pick(ft, "top_section", secs, "section"), supports=ft.get("supports", "fixed"))
+        args = dict(span=_pos(ft, "span"), height=_pos(ft, "height"), n_top=_int(ft, "n_top"),
+                    n_leg=_int(ft, "n_leg"), material=_pick(ft, "material", mats, "material"),
+                    leg=_pick(ft, "leg_section", secs, "section"), top=_pick(ft, "top_section", secs, "section"),
+                    supports=ft.get("supports", "fixed"))
     elif kind == "gantry":
-        kw = {}
+        args = {}
         for key in ("leg_base_z", "leg_top_z", "leg_base_x", "leg_base_y", "plan_brace_x", "top_mass_per_length"):
             if key in ft.data:
-                kw[key] = ft.get(key, kind="number")
+                args[key] = ft.get(key, kind="number")
         for key in ("n_top", "n_leg", "n_end", "n_brace", "n_plan"):
             if key in ft.data:
-                kw[key] = _int(ft, key)
+                args[key] = _int(ft, key)
         if "brace_heights" in ft.data:
             hs = ft.get("brace_heights")
             if not isinstance(hs, list) or not all(isinstance(h, (int, float)) and not isinstance(h, bool)
                                                    for h in hs):
                 raise GantryError("must be a list of heights", field="frame.brace_heights", value=hs,
                                   expected="[h1, h2, ...] in m")
-            kw["brace_heights"] = tuple(float(h) for h in hs)
+            args["brace_heights"] = tuple(float(h) for h in hs)
         if "leg_vecxz" in ft.data:
-            kw["leg_vecxz"] = _vec3(ft, "leg_vecxz")
+            args["leg_vecxz"] = _vec3(ft, "leg_vecxz")
         for key in ("end_beam_section", "brace_section", "plan_brace_section"):
             if key in ft.data:
-                kw[key.replace("_section", "")] = _pick(ft, key, secs, "section")
-        frame = builders.gantry(name, span=_pos(ft, "span"), height=_pos(ft, "height"),
-                                material=_pick(ft, "material", mats, "material"),
-                                leg=_pick(ft, "leg_section", secs, "section"),
-                                top=_pick(ft, "top_section", secs, "section"),
-                                supports=ft.get("supports", "fixed"), **kw)
+                args[key.replace("_section", "")] = _pick(ft, key, secs, "section")
+        args.update(span=_pos(ft, "span"), height=_pos(ft, "height"),
+                    material=_pick(ft, "material", mats, "material"),
+                    leg=_pick(ft, "leg_section", secs, "section"), top=_pick(ft, "top_section", secs, "section"),
+                    supports=ft.get("supports", "fixed"))
     elif kind == "explicit":
-        frame = _explicit(ft, name, mats, secs)
+        args = _explicit(ft, mats, secs)
     else:
         raise GantryError("unknown frame builder", field="frame.builder", value=kind,
                           expected="beam, portal, gantry or explicit")
-    # point masses and loads by node label, for any builder
+    # point masses and loads by node label, for any builder (labels are checked on the built frame)
+    masses, loads = [], []
     pm = ft.sub("point_masses", required=False)
+    if pm is not None:
+        for lab in pm.data:
+            m = pm.get(lab, kind="number")
+            if m < 0:
+                raise GantryError("point mass must be >= 0", field=f"frame.point_masses.{lab}", value=m,
+                                  expected=">= 0 kg")
+            masses.append((str(lab), float(m)))
+        pm.done()
     ld = ft.sub("loads", required=False)
-    if pm is not None or ld is not None:
-        masses = frame.point_masses.copy()
-        loads = frame.nodal_loads.copy()
-        if pm is not None:
-            for lab in pm.data:
-                m = pm.get(lab, kind="number")
-                if m < 0:
-                    raise GantryError("point mass must be >= 0", field=f"frame.point_masses.{lab}", value=m,
-                                      expected=">= 0 kg")
-                masses[_node(frame, lab, "frame.point_masses")] += m
-            pm.done()
-        if ld is not None:
-            for lab in ld.data:
-                v = ld.get(lab)
-                if not isinstance(v, list) or len(v) != 6:
-                    raise GantryError("a nodal load lists 6 components", field=f"frame.loads.{lab}", value=v,
-                                      expected="[Fx, Fy, Fz, Mx, My, Mz] in N and N m")
-                loads[_node(frame, lab, "frame.loads")] += np.asarray(v, float)
-            ld.done()
-        frame = frame.replace(point_masses=masses, nodal_loads=loads)
-    return frame
-
-
-def _node(frame, lab, path):
-    if str(lab) not in frame.node_labels:
-        raise GantryError("unknown node", field=f"{path}.{lab}", value=lab,
-                          expected="a node label of the frame, e.g. " + ", ".join(frame.node_labels[:5]))
-    return frame.node_labels.index(str(lab))
+    if ld is not None:
+        for lab in ld.data:
+            v = ld.get(lab)
+            if (not isinstance(v, list) or len(v) != 6
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
+                raise GantryError("a nodal load lists 6 components", field=f"frame.loads.{lab}", value=v,
+                                  expected="[Fx, Fy, Fz, Mx, My, Mz] in N and N m")
+            loads.append((str(lab), tuple(float(c) for c in v)))
+        ld.done()
+    return FrameSpec(name=name, builder=kind, args=tuple(args.items()), point_masses=tuple(masses),
+                     loads=tuple(loads))
 
 
 def _pos(t, key):
@@ -353,9 +395,9 @@ def _int(t, key):
     v = t.req(key, "int")
     if v < 1:
         raise GantryError("must be >= 1", field=f"{t.path}.{key}", value=v, expected="an integer >= 1")
-    if v > builders.MAX_ELEMENTS:
+    if v > MAX_ELEMENTS:
         raise GantryError("too many elements", field=f"{t.path}.{key}", value=v,
-                          expected=f"at most {builders.MAX_ELEMENTS} elements in the whole frame")
+                          expected=f"at most {MAX_ELEMENTS} elements in the whole frame")
     return v
 
 
@@ -367,7 +409,8 @@ def _vec3(t, key):
     return tuple(float(c) for c in v)
 
 
-def _explicit(ft, name, mats, secs):
+def _explicit(ft, mats, secs):
+    """Validate an explicit frame: nodes, members, supports and the top beam, by label."""
     nt = ft.sub("nodes")
     labels, xyz = [], []
     for lab in nt.data:
@@ -382,16 +425,13 @@ def _explicit(ft, name, mats, secs):
             j = i + 1 + int(np.argmin(dist))
             raise GantryError(f"nodes {labels[i]} and {labels[j]} coincide", field=f"frame.nodes.{labels[j]}",
                               value=list(xyz[j]), expected="distinct node positions")
-    index = {lab: i for i, lab in enumerate(labels)}
+    index = set(labels)
     ft.used.add("elements")
     raw = ft.data.get("elements")
     if not isinstance(raw, list) or not raw:
         raise GantryError("missing or empty element list", field="frame.elements",
                           expected="[[frame.elements]] tables with nodes, material, section, vecxz")
-    fb = builders.FrameBuilder()
-    for lab, p in zip(labels, xyz):
-        fb.node(p, label=lab)
-    member_elems = []
+    members, total = [], 0
     for k, e in enumerate(raw):
         et = _Table(e, f"frame.elements[{k}]")
         ends = et.req("nodes")
@@ -403,64 +443,44 @@ def _explicit(ft, name, mats, secs):
                 raise GantryError("element references an unknown node", field=f"{et.path}.nodes", value=lab,
                                   expected="one of " + ", ".join(labels[:10]))
         n = et.get("n_elements", 1, kind="int")
-        ids = fb.member(xyz[index[str(ends[0])]], xyz[index[str(ends[1])]], n,
-                        _pick(et, "material", mats, "material"), _pick(et, "section", secs, "section"),
-                        _vec3(et, "vecxz") if "vecxz" in et.data else _req_vec(et), et.get("group", f"member{k}"))
-        member_elems.append(ids)
+        if n < 1:
+            raise GantryError("must be >= 1", field=f"{et.path}.n_elements", value=n, expected="an integer >= 1")
+        total += n
+        if total > MAX_ELEMENTS:
+            raise GantryError("too many elements", field=f"{et.path}.n_elements", value=n,
+                              expected=f"at most {MAX_ELEMENTS} elements in the whole frame")
+        members.append(dict(ends=(str(ends[0]), str(ends[1])), n=n,
+                            material=_pick(et, "material", mats, "material"),
+                            section=_pick(et, "section", secs, "section"),
+                            vecxz=_vec3(et, "vecxz") if "vecxz" in et.data else _req_vec(et),
+                            group=et.get("group", f"member{k}")))
         et.done()
     sup = ft.sub("supports")
-    supports = {}
+    supports = []
     for lab in sup.data:
         if str(lab) not in index:
             raise GantryError("support on an unknown node", field=f"frame.supports.{lab}", value=lab,
                               expected="a node label")
-        supports[fb.node(xyz[index[str(lab)]])] = builders.support_mask(sup.get(lab), f"frame.supports.{lab}")
+        kind = sup.get(lab)
+        support_mask(kind, f"frame.supports.{lab}")
+        supports.append((str(lab), kind))
     sup.done()
     tbt = ft.sub("top_beam")
     a, b = str(tbt.req("from", "str")), str(tbt.req("to", "str"))
     for lab in (a, b):
         if lab not in index:
             raise GantryError("unknown node", field="frame.top_beam", value=lab, expected="a node label")
-    ia, ib = fb.node(xyz[index[a]]), fb.node(xyz[index[b]])
-    top = _path(fb, ia, ib)
     cp_lab = tbt.get("cp", kind="str")
     tbt.done()
-    if cp_lab is not None:
-        if cp_lab not in index:
-            raise GantryError("unknown node", field="frame.top_beam.cp", value=cp_lab, expected="a node label")
-        cp = fb.node(xyz[index[cp_lab]])
-    else:
-        cp = builders._centre_node(fb, top, float(np.linalg.norm(np.subtract(xyz[index[b]], xyz[index[a]]))))
-    return fb.build(name, supports, top, cp)
+    if cp_lab is not None and cp_lab not in index:
+        raise GantryError("unknown node", field="frame.top_beam.cp", value=cp_lab, expected="a node label")
+    return dict(nodes=tuple(zip(labels, xyz)), members=tuple(members), supports=tuple(supports),
+                top_beam=(a, b, cp_lab))
 
 
 def _req_vec(et):
     raise GantryError("every element needs an orientation vector", field=f"{et.path}.vecxz",
                       expected="[x, y, z] in the element's local x-z plane")
-
-
-def _path(fb, ia, ib):
-    """Elements on the straight line from node ia to node ib, in order."""
-    pa, pb = fb.xyz[ia], fb.xyz[ib]
-    d = pb - pa
-    L = np.linalg.norm(d)
-    u = d / L
-    chain, cur = [], ia
-    while cur != ib:
-        nxt = None
-        for e, (i, j) in enumerate(fb.el):
-            if i == cur:
-                q = fb.xyz[j]
-                if np.linalg.norm(np.cross(q - pa, u)) < 1e-9 * L and (q - pa) @ u > (fb.xyz[cur] - pa) @ u:
-                    nxt = (e, j)
-                    break
-        if nxt is None:
-            raise GantryError("no chain of elements (i -> j, along the line) joins the top-beam ends",
-                              field="frame.top_beam", value=[fb.labels[ia], fb.labels[ib]],
-                              expected="elements from 'from' to 'to' with nodes ordered i -> j")
-        chain.append(nxt[0])
-        cur = nxt[1]
-    return chain
 
 
 # ----------------------------------------------------------------------------------------

@@ -393,7 +393,7 @@ def trajectory_from_dict(d, *, field="trajectory"):
                         "decel"},
         "sampled": {"t", "x", "v"},
     }
-    if kind not in allowed:
+    if not isinstance(kind, str) or kind not in allowed:
         raise GantryError("unknown trajectory kind", field=f"{field}.kind", value=kind,
                           expected="constant, trapezoidal or sampled")
     unknown = sorted(set(d) - allowed[kind])

@@ -16,10 +16,15 @@ from .errors import GantryError, check_nonnegative, check_positive
 
 __all__ = ["Material", "Section", "Frame", "DOF_NAMES", "SUPPORT_KINDS", "CraneParams", "G_STANDARD",
            "CRANE_PARAM_NAMES", "static_stretch", "Drive", "DRIVE_INPUTS", "Initial",
-           "FRAME_STARTS"]
+           "FRAME_STARTS", "FrameSpec", "MAX_ELEMENTS", "support_mask"]
 
 #: Node DOF names in their order.
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
+
+#: Most elements a frame may have [-]. Beyond it the dense modal and static solves of a
+#: model take minutes to hours and gigabytes (2 million elements hung the CLI): refused
+#: with a message instead. 20 000 elements (120 000 DOFs) is 40x the finest shipped mesh.
+MAX_ELEMENTS = 20_000
 
 #: Named support conditions as restraint masks over (ux, uy, uz, rx, ry, rz).
 SUPPORT_KINDS = {
@@ -348,6 +353,43 @@ DRIVE_INPUTS = {"force": "f_x", "acceleration": "a_x", "velocity": "v_x"}
 
 
 @dataclass(frozen=True)
+class FrameSpec:
+    """A frame as a model file describes it, validated but not yet built.
+
+    The file layer (:mod:`gantryctl.io`) reads and validates a ``[frame]`` table into a
+    spec; the FE layer builds the :class:`Frame` from it
+    (:func:`gantryctl.fe.builders.build_frame`). Neither knows the other's internals.
+
+    Attributes
+    ----------
+    name : str
+        Model name.
+    builder : {"beam", "portal", "gantry", "explicit"}
+        How the frame is built.
+    args : tuple of (str, object)
+        The builder's keyword arguments (materials and sections as :class:`Material` and
+        :class:`Section`; lengths [m], masses [kg]). For ``"explicit"``: ``nodes``
+        (``(label, (x, y, z))`` pairs), ``members`` (dicts with ``ends``, ``n``,
+        ``material``, ``section``, ``vecxz``, ``group``), ``supports`` (``(label, kind)``
+        pairs, a kind name or six 0/1 flags) and ``top_beam`` (``(from, to, cp or None)``).
+    point_masses : tuple of (str, float)
+        Extra point masses by node label [kg].
+    loads : tuple of (str, tuple of 6 float)
+        Nodal loads by node label, ``(Fx, Fy, Fz, Mx, My, Mz)`` [N, N m].
+    """
+
+    name: str
+    builder: str
+    args: tuple = ()
+    point_masses: tuple = ()
+    loads: tuple = ()
+
+    def kwargs(self):
+        """The builder's keyword arguments as a dict."""
+        return dict(self.args)
+
+
+@dataclass(frozen=True)
 class Drive:
     """The trolley drive: which command it takes and its limits (see :mod:`gantryctl.drives`).
 
@@ -562,3 +604,29 @@ def static_stretch(params):
         The stretch [m].
     """
     return float(params.m_p) * float(params.g) / float(params.k)
+
+
+def support_mask(kind, field="supports"):
+    """Restraint mask over (ux, uy, uz, rx, ry, rz) from a kind name or a 6-list of 0/1.
+
+    Parameters
+    ----------
+    kind : str or sequence of 6 int
+        A name from :data:`~gantryctl.params.SUPPORT_KINDS` or six flags (1 = held).
+    field : str
+        Field name for error messages.
+
+    Returns
+    -------
+    ndarray of bool, shape (6,)
+    """
+    if isinstance(kind, str):
+        if kind not in SUPPORT_KINDS:
+            raise GantryError("unknown support kind", field=field, value=kind,
+                              expected=f"one of {sorted(SUPPORT_KINDS)} or a 6-list of 0/1 for ux..rz")
+        return np.array(SUPPORT_KINDS[kind], dtype=bool)
+    m = np.asarray(kind)
+    if m.shape != (6,) or not np.all(np.isin(m, (0, 1, True, False))):
+        raise GantryError("support mask must list 6 flags (0/1) for ux, uy, uz, rx, ry, rz", field=field,
+                          value=kind, expected="e.g. [1, 1, 1, 0, 0, 0]")
+    return m.astype(bool)

@@ -177,3 +177,55 @@ def _toml(d):
 
     table("", d)
     return "\n".join(lines) + "\n"
+
+
+def test_io_validates_into_a_spec_and_fe_builds_it():
+    """io reads and validates a [frame] into a pure-data FrameSpec; fe.builders builds it."""
+    import ast
+    import inspect
+
+    from gantryctl import io as gio
+    from gantryctl.fe.builders import build_frame
+    from gantryctl.params import FrameSpec
+
+    data, _ = gio.read_toml("thesis_frame")
+    spec, _, _ = gio.parse_frame_spec(data)
+    assert isinstance(spec, FrameSpec) and spec.builder == "gantry"
+    built = build_frame(spec)
+    ref = gio.load_model("thesis_frame").frame
+    np.testing.assert_array_equal(built.nodes, ref.nodes)
+    np.testing.assert_array_equal(built.elements, ref.elements)
+    assert built.cp_node == ref.cp_node and len(built.top_beam) == 10
+    # explicit frames too: the spec lists nodes and members by label, nothing built
+    spec, _, _ = gio.parse_frame_spec(EXPLICIT)
+    kw = spec.kwargs()
+    assert spec.builder == "explicit" and [m["ends"] for m in kw["members"]] == [("a", "b"), ("b", "c"), ("d", "c")]
+    assert kw["top_beam"] == ("b", "c", None)
+    frame = build_frame(spec)
+    assert frame.n_elements == 8 and frame.nodes[frame.cp_node].tolist() == [2.0, 3.0, 0.0]
+    # io uses no FE construction internals (FrameBuilder, private helpers), only build_frame
+    tree = ast.parse(inspect.getsource(gio))
+    names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)} | {
+        n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert not {"FrameBuilder", "_centre_node", "builders"} & names
+
+
+def test_a_file_is_read_once_per_process_until_it_changes(tmp_path, monkeypatch):
+    """Several modules ask io for the same file in one command: one disk read, private copies."""
+    import os
+
+    from gantryctl import io as gio
+
+    f = tmp_path / "m.toml"
+    f.write_text('[model]\nname = "a"\n')
+    reads = []
+    orig = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda self: reads.append(self) or orig(self))
+    a, _ = gio.read_toml(f)
+    b, _ = gio.read_toml(f)
+    assert len(reads) == 1 and a == b == {"model": {"name": "a"}}
+    a["model"]["name"] = "mutated"  # a caller's copy is its own
+    assert gio.read_toml(f)[0]["model"]["name"] == "a" and len(reads) == 1
+    f.write_text('[model]\nname = "bb"\n')
+    os.utime(f, ns=(1, 10**18))  # a changed file (size and mtime) is read again
+    assert gio.read_toml(f)[0]["model"]["name"] == "bb" and len(reads) == 2

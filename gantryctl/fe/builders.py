@@ -10,14 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import GantryError
-from ..params import SUPPORT_KINDS, Frame, Material, Section
+from ..params import MAX_ELEMENTS, Frame, FrameSpec, Material, Section, support_mask
 
-__all__ = ["beam", "portal", "gantry", "FrameBuilder", "MAX_ELEMENTS"]
-
-#: Most elements a frame may have [-]. Beyond it the dense modal and static solves of a
-#: model take minutes to hours and gigabytes (2 million elements hung the CLI): refused
-#: with a message instead. 20 000 elements (120 000 DOFs) is 40x the finest shipped mesh.
-MAX_ELEMENTS = 20_000
+__all__ = ["beam", "portal", "gantry", "FrameBuilder", "MAX_ELEMENTS", "build_frame", "support_mask"]
 
 # Largest node coordinate [m]: a frame of 1000 km is a unit mistake (mm for m).
 _MAX_COORD = 1.0e6
@@ -144,32 +139,6 @@ class FrameBuilder:
                      sections=tuple(self.sec), vecxz=np.array(self.vec), restraints=rs,
                      point_masses=pm, nodal_loads=nl, top_beam=np.array(top_beam, dtype=int),
                      cp_node=cp_node, element_groups=tuple(self.groups))
-
-
-def support_mask(kind, field="supports"):
-    """Restraint mask over (ux, uy, uz, rx, ry, rz) from a kind name or a 6-list of 0/1.
-
-    Parameters
-    ----------
-    kind : str or sequence of 6 int
-        A name from :data:`~gantryctl.params.SUPPORT_KINDS` or six flags (1 = held).
-    field : str
-        Field name for error messages.
-
-    Returns
-    -------
-    ndarray of bool, shape (6,)
-    """
-    if isinstance(kind, str):
-        if kind not in SUPPORT_KINDS:
-            raise GantryError("unknown support kind", field=field, value=kind,
-                              expected=f"one of {sorted(SUPPORT_KINDS)} or a 6-list of 0/1 for ux..rz")
-        return np.array(SUPPORT_KINDS[kind], dtype=bool)
-    m = np.asarray(kind)
-    if m.shape != (6,) or not np.all(np.isin(m, (0, 1, True, False))):
-        raise GantryError("support mask must list 6 flags (0/1) for ux, uy, uz, rx, ry, rz", field=field,
-                          value=kind, expected="e.g. [1, 1, 1, 0, 0, 0]")
-    return m.astype(bool)
 
 
 def _centre_node(fb, top, L):
@@ -402,3 +371,117 @@ def gantry(name, *, span, height, material: Material, leg: Section, top: Section
             pm[i] += 0.5 * top_mass_per_length * le
             pm[j] += 0.5 * top_mass_per_length * le
     return fb.build(name, {f: supports for f in feet}, tb, cp, point_masses=pm)
+
+
+def _path(fb, ia, ib):
+    """Elements on the straight line from node ia to node ib, in order."""
+    pa, pb = fb.xyz[ia], fb.xyz[ib]
+    d = pb - pa
+    L = np.linalg.norm(d)
+    u = d / L
+    chain, cur = [], ia
+    while cur != ib:
+        nxt = None
+        for e, (i, j) in enumerate(fb.el):
+            if i == cur:
+                q = fb.xyz[j]
+                if np.linalg.norm(np.cross(q - pa, u)) < 1e-9 * L and (q - pa) @ u > (fb.xyz[cur] - pa) @ u:
+                    nxt = (e, j)
+                    break
+        if nxt is None:
+            raise GantryError("no chain of elements (i -> j, along the line) joins the top-beam ends",
+                              field="frame.top_beam", value=[fb.labels[ia], fb.labels[ib]],
+                              expected="elements from 'from' to 'to' with nodes ordered i -> j")
+        chain.append(nxt[0])
+        cur = nxt[1]
+    return chain
+
+
+def explicit(name, *, nodes, members, supports, top_beam):
+    """A frame given node by node and member by member (``builder = "explicit"``).
+
+    Parameters
+    ----------
+    name : str
+        Model name.
+    nodes : sequence of (str, (float, float, float))
+        Node labels and positions [m].
+    members : sequence of dict
+        Each with ``ends`` (two node labels), ``n`` (elements along the member),
+        ``material``, ``section``, ``vecxz`` (a vector in the local x-z plane) and ``group``.
+    supports : sequence of (str, kind)
+        Restrained node labels and their kind (a name or six 0/1 flags, ux..rz).
+    top_beam : (str, str, str or None)
+        The runway's end labels and the measurement node c_p (default: the node nearest
+        the runway's midpoint).
+
+    Returns
+    -------
+    Frame
+    """
+    index = {lab: np.asarray(xyz, float) for lab, xyz in nodes}
+    fb = FrameBuilder()
+    for lab, xyz in nodes:
+        fb.node(xyz, label=lab)
+    for m in members:
+        a, b = m["ends"]
+        fb.member(index[a], index[b], m["n"], m["material"], m["section"], m["vecxz"], m["group"])
+    restraints = {fb.node(index[lab]): kind for lab, kind in supports}
+    a, b, cp_lab = top_beam
+    top = _path(fb, fb.node(index[a]), fb.node(index[b]))
+    if cp_lab is not None:
+        cp = fb.node(index[cp_lab])
+    else:
+        cp = _centre_node(fb, top, float(np.linalg.norm(index[b] - index[a])))
+    return fb.build(name, restraints, top, cp)
+
+
+_BUILDERS = {"beam": "beam", "portal": "portal", "gantry": "gantry", "explicit": "explicit"}
+
+
+def build_frame(spec: FrameSpec) -> Frame:
+    """Build the frame a :class:`~gantryctl.params.FrameSpec` describes.
+
+    Parameters
+    ----------
+    spec : FrameSpec
+        As read from a model file by :mod:`gantryctl.io`.
+
+    Returns
+    -------
+    Frame
+        With the spec's point masses [kg] and nodal loads [N, N m] added at their nodes.
+
+    Raises
+    ------
+    GantryError
+        For an unknown builder, or a point mass or load on a node label the frame lacks.
+    """
+    if spec.builder not in _BUILDERS:
+        raise GantryError("unknown frame builder", field="frame.builder", value=spec.builder,
+                          expected="beam, portal, gantry or explicit")
+    kw = spec.kwargs()
+    if spec.builder == "beam":
+        frame = beam(spec.name, kw.pop("length"), kw.pop("n_elements"), kw.pop("material"), kw.pop("section"),
+                     **kw)
+    elif spec.builder == "portal":
+        frame = portal(spec.name, kw.pop("span"), kw.pop("height"), kw.pop("n_top"), kw.pop("n_leg"),
+                       kw.pop("material"), kw.pop("leg"), kw.pop("top"), **kw)
+    else:
+        frame = globals()[_BUILDERS[spec.builder]](spec.name, **kw)
+    if not spec.point_masses and not spec.loads:
+        return frame
+    masses = frame.point_masses.copy()
+    loads = frame.nodal_loads.copy()
+    for lab, m in spec.point_masses:
+        masses[_label_index(frame, lab, "frame.point_masses")] += m
+    for lab, v in spec.loads:
+        loads[_label_index(frame, lab, "frame.loads")] += np.asarray(v, float)
+    return frame.replace(point_masses=masses, nodal_loads=loads)
+
+
+def _label_index(frame, lab, path):
+    if str(lab) not in frame.node_labels:
+        raise GantryError("unknown node", field=f"{path}.{lab}", value=lab,
+                          expected="a node label of the frame, e.g. " + ", ".join(frame.node_labels[:5]))
+    return frame.node_labels.index(str(lab))
