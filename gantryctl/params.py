@@ -341,6 +341,10 @@ class Frame:
         kw.update(changes)
         return Frame(**kw)
 
+    def __getstate__(self):
+        # the assembled model cached by fe.assemble.assemble is rebuilt, not shipped to workers
+        return {k: v for k, v in self.__dict__.items() if k != "_assembled"}
+
     def total_mass(self):
         """Structural plus point mass [kg]."""
         p = self.element_props()

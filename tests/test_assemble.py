@@ -130,3 +130,22 @@ def test_too_many_modes_rejected():
         modal_analysis(m, m.n_free + 1)
     with pytest.raises(GantryError, match="n_modes"):
         modal_analysis(m, 0)
+
+
+def test_a_frame_is_assembled_once_and_the_model_is_read_only():
+    """One command hands the same Frame to several modules: one assembly, shared read-only."""
+    import pickle
+
+    from gantryctl.fe.assemble import assemble
+    from gantryctl.io import load_model
+
+    frame = load_model("thesis_frame").frame
+    a = assemble(frame)
+    assert assemble(frame) is a
+    with pytest.raises(ValueError):
+        a.K.data[0] = 0.0  # shared: in-place change refused
+    # a copy of the frame (a worker process) carries no assembled model and re-assembles equal
+    copy = pickle.loads(pickle.dumps(frame))
+    assert "_assembled" not in copy.__dict__
+    b = assemble(copy)
+    assert b is not a and abs(b.K - a.K).max() == 0.0

@@ -127,8 +127,19 @@ def assemble(frame: Frame) -> FEModel:
     Returns
     -------
     FEModel
-        Sparse K and M (all DOFs), free DOF list and element bookkeeping.
+        Sparse K and M (all DOFs), free DOF list and element bookkeeping. A frame is
+        immutable, so it is assembled once: later calls with the same ``Frame`` object
+        return the same (read-only) ``FEModel``.
     """
+    hit = frame.__dict__.get("_assembled")
+    if hit is not None:
+        return hit
+    fem = _assemble(frame)
+    object.__setattr__(frame, "_assembled", fem)  # a cache on the frozen frame, not a field
+    return fem
+
+
+def _assemble(frame):
     p = frame.element_props()
     L = frame.lengths
     kl = local_stiffness(p["E"], p["G"], p["A"], p["Iy"], p["Iz"], p["J"], L)
@@ -154,6 +165,11 @@ def assemble(frame: Frame) -> FEModel:
     K = ((K + K.T) * 0.5).tocsc()
     M = ((M + M.T) * 0.5).tocsc()
     free = np.flatnonzero(~frame.restraints.reshape(-1))
+    for A in (K, M):  # shared by every caller of assemble(frame): nobody may change it in place
+        for arr in (A.data, A.indices, A.indptr):
+            arr.setflags(write=False)
+    for arr in (free, edofs, R):
+        arr.setflags(write=False)
     return FEModel(frame, K, M, free, edofs, R)
 
 
