@@ -12,12 +12,16 @@ models and parameters     :func:`load_model`, :func:`load_crane_params`, :class:
 frame analysis            :func:`assemble`, :func:`modal_analysis`, :func:`static_solve`
 linear plants             :func:`linear_plant`, :func:`linearize_at`, :func:`static_equilibrium`
                           (the operating point, with the trim force), :func:`plant_family`,
-                          :class:`PlantFamily`
+                          :class:`PlantFamily`, :func:`modal_summary`, :func:`pole_migration`
 reduced plant             :func:`modal_basis`, :class:`ReducedPlant`
 simulators                :class:`RigidCrane`, :class:`ReducedCrane`, :class:`FECrane`
                           (``run(initial, t_end, inputs=... | controller=...)``)
-results and metrics       :class:`SimulationResult`, :func:`transfer_metrics`
-scenarios (load cases)    :func:`load_scenario`, :func:`run_scenario`
+results and metrics       :class:`SimulationResult`, :func:`transfer_metrics`,
+                          :func:`dominant_frequencies`, :func:`format_metrics_table`
+scenarios (load cases)    :func:`load_scenario`, :func:`run_scenario`, :func:`load_study`,
+                          :func:`run_study`
+controllers               the :mod:`gantryctl.controllers` package (shapers, PID, fuzzy, LQR/LQG,
+                          MPC, time-optimal, C export); design files via :mod:`gantryctl.design`
 ========================  ==================================================================
 """
 
@@ -32,8 +36,11 @@ _API = {
     "Initial": "params", "Frame": "params", "assemble": "fe.assemble", "modal_analysis": "fe.assemble",
     "static_solve": "fe.assemble", "linear_plant": "linearize", "linearize_at": "linearize",
     "static_equilibrium": "linearize", "plant_family": "linearize", "PlantFamily": "linearize",
-    "modal_basis": "reduce", "ReducedPlant": "reduce", "RigidCrane": "simulators", "ReducedCrane": "simulators",
+    "modal_summary": "linearize", "pole_migration": "linearize",
+    "modal_basis": "basis", "ReducedPlant": "reduce", "RigidCrane": "simulators", "ReducedCrane": "simulators",
     "FECrane": "simulators", "SimulationResult": "result", "transfer_metrics": "analysis",
+    "dominant_frequencies": "analysis", "format_metrics_table": "analysis", "load_study": "studies",
+    "run_study": "studies",
     "load_scenario": "simulate", "run_scenario": "simulate",
 }
 
