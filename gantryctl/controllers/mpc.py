@@ -206,6 +206,7 @@ class LinearMPC:
         self.output_names = _names_of(sys, "output_labels", C.shape[0], "y")
         self.sample_time, self.horizon_steps = Ts, N
         self.Ad, self.Bd, self.C = Ad, Bd, C
+        self._B = B  # continuous input matrix: scales the default input weight
         self.nx, self.nu = nx, nu
         if solver not in _QP_OPTS or not ca.has_conic(solver):
             raise GantryError("unknown or unavailable QP solver", field="solver", value=solver,
@@ -213,7 +214,19 @@ class LinearMPC:
         self.solver_name = solver
         self.warm_start = bool(warm_start)
         self._ix = self._state_index("x_T") if "x_T" in self.state_names else 0
-        # weights
+        self._set_weights(Q, R, terminal)
+        self._set_measurement(x_op, u_op, sensors, state_estimate)
+        self._set_constraints(u_max, v_max, theta_max, state_limits, output_limits)
+        self._condense()
+        self._build_solver()
+        target = self._set_trajectory(trajectory, target)
+        self.set_target(target)
+        self.reset()
+
+    # -- setup --------------------------------------------------------------------------
+    def _set_weights(self, Q, R, terminal):
+        """State and input weights (defaults scaled to the plant) and the terminal weight."""
+        Ad, Bd, B, nx, nu = self.Ad, self.Bd, self._B, self.nx, self.nu
         qd = np.ones(nx)
         for nm, w in (("x_T", 1.0), ("theta", 1.0), ("x_T_dot", 0.1), ("theta_dot", 0.1)):
             if nm in self.state_names:
@@ -234,7 +247,10 @@ class LinearMPC:
             self.P = self.Q.copy()
         else:
             raise GantryError("unknown terminal weight", field="terminal", value=terminal, expected="'riccati' or 'Q'")
-        # operating point and measurement
+
+    def _set_measurement(self, x_op, u_op, sensors, state_estimate):
+        """Operating point, and what the controller measures (the state, or an estimator's input)."""
+        nx, nu = self.nx, self.nu
         self.x_op = np.zeros(nx) if x_op is None else self._vec("x_op", x_op, nx)
         self.u_op = np.zeros(nu) if u_op is None else self._vec("u_op", u_op, nu)
         if state_estimate is None:
@@ -252,7 +268,10 @@ class LinearMPC:
             sensors = tuple(sensors)
         self.sensors = tuple(sensors)
         self.state_estimate = state_estimate
-        # constraints
+
+    def _set_constraints(self, u_max, v_max, theta_max, state_limits, output_limits):
+        """Input bounds and the state / output rows bounded in the QP."""
+        C, nx, nu = self.C, self.nx, self.nu
         self.u_max = None if u_max is None else np.broadcast_to(np.asarray(u_max, dtype=float), (nu,)).copy()
         if self.u_max is not None and (np.any(~np.isfinite(self.u_max)) or np.any(self.u_max <= 0)):
             raise GantryError("must be finite and > 0", field="u_max", value=u_max, expected="> 0")
@@ -279,8 +298,9 @@ class LinearMPC:
         self.constraint_names = tuple(names)
         self.constraint_bounds = np.array(bounds, dtype=float)
         self._Crows = np.array(rows, dtype=float).reshape(len(rows), nx)
-        self._condense()
-        self._build_solver()
+
+    def _set_trajectory(self, trajectory, target):
+        """A reference trajectory's feedforward terms; returns the target position [m]."""
         self.trajectory = trajectory
         if trajectory is not None:
             if self.inputs[:1] != ("a_x",):
@@ -299,10 +319,8 @@ class LinearMPC:
             Qb = sla.block_diag(*([self.Q] * self.horizon_steps + [self.P]))
             self._Fd = 2.0 * self._Gam.T @ Qb
             self._Rw = 2.0 * np.kron(np.eye(self.horizon_steps), self.R)
-        self.set_target(target)
-        self.reset()
+        return target
 
-    # -- setup --------------------------------------------------------------------------
     def _vec(self, name, v, n):
         v = np.asarray(v, dtype=float).ravel()
         if v.size != n or not np.all(np.isfinite(v)):
