@@ -219,7 +219,7 @@ def _json_number(v):
 
 
 def summarize(result, *, n_freq=3, fmax=None):
-    """JSON-ready summary of a case-II :class:`~gantryctl.simulate.SimResult` at c_p.
+    """JSON-ready summary of a case-II result (:func:`~gantryctl.simulate.simulate_moving_load`) at c_p.
 
     Peak and static displacements [m], DAF per direction (None when not defined:
     ``inf``/``nan`` are reported as None with a note), final displacement, and the dominant
@@ -227,8 +227,9 @@ def summarize(result, *, n_freq=3, fmax=None):
 
     Parameters
     ----------
-    result : SimResult
-        A case-II result.
+    result : SimulationResult
+        A case-II result: outputs ``cp_x, cp_y, cp_z`` and ``cp_static_x, ...`` [m];
+        ``info`` with ``label``, ``case``, ``load``, ``mass``, ``cp_node``.
     n_freq : int
         Peaks reported per direction.
     fmax : float, optional
@@ -239,12 +240,13 @@ def summarize(result, *, n_freq=3, fmax=None):
     dict
     """
     dt = float(result.time[1] - result.time[0])
-    dyn, st = result.cp, result.cp_static
+    dyn, st = result.stack(["cp_x", "cp_y", "cp_z"]), result.stack(["cp_static_x", "cp_static_y", "cp_static_z"])
+    meta = result.info
     dafs = daf(dyn, st)
     peak_i = np.argmax(np.abs(dyn), axis=0)
     out = {
-        "label": result.label, "case": result.case, "load": result.meta.get("load"), "mass": result.meta.get("mass"),
-        "cp_node": result.meta.get("cp_node"), "t_end": float(result.time[-1]), "dt": dt,
+        "label": meta.get("label"), "case": meta.get("case"), "load": meta.get("load"), "mass": meta.get("mass"),
+        "cp_node": meta.get("cp_node"), "t_end": float(result.time[-1]), "dt": dt,
         "peak": {}, "static_peak": {}, "daf": {}, "final": {}, "dominant_hz": {}, "notes": [],
     }
     scale = float(np.max(np.abs(dyn))) if dyn.size else 0.0
@@ -261,7 +263,7 @@ def summarize(result, *, n_freq=3, fmax=None):
             out["dominant_hz"][d] = [round(p.frequency, 6) for p in pk]
         else:
             out["dominant_hz"][d] = []
-    out["seconds"] = result.meta.get("seconds")
+    out["seconds"] = meta.get("seconds")
     return out
 
 

@@ -1,8 +1,11 @@
 """Load cases I and III: a trolley with a swinging payload on the flexible framework.
 
-``run_crane`` puts together the frame FE (:mod:`gantryctl.fe`), the CasADi crane model
-(:mod:`gantryctl.eom`) and the coupled integrator (:mod:`gantryctl.coupled`) for the
-thesis' four flexibility settings (Table 5.5):
+``run_crane`` runs the thesis' four flexibility settings (Table 5.5) through the
+simulators (:class:`~gantryctl.simulators.FECrane` for an elastic frame,
+:class:`~gantryctl.simulators.RigidCrane` for a rigid one) and returns their
+:class:`~gantryctl.result.SimulationResult`; this module also reads the case I/III
+``[scenario]`` tables (:func:`parse_crane_scenario`) and summarises runs
+(:func:`crane_summary`):
 
 ============  ===========  ============
 flexibility   frame        hoist cable
@@ -15,25 +18,29 @@ flexibility   frame        hoist cable
 
 Case I is a trolley held at c_p with an initial swing (:class:`FixedTrolley`); case III
 a trolley driven along the top beam by a force (:class:`BangBang`, :class:`Harmonic`,
-:class:`SampledForce`) or by a prescribed trajectory (:class:`Prescribed`). SI units.
+:class:`SampledForce`) or by a prescribed trajectory (:class:`Prescribed`). The drives
+live in :mod:`gantryctl.drives` (re-exported here). SI units.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .coupled import CoupledSimulator, CraneRun, TopBeamSupport, rk4_dt_limit, stage_inputs
-from .eom import CraneParams, build_crane_model, check_swing_angles, rigid_field, static_stretch
-from .errors import GantryError, SimulationError, check_nonnegative, check_positive
+from .coupled import CoupledSimulator, TopBeamSupport, rk4_dt_limit
+from .drives import BangBang, FixedTrolley, Harmonic, Prescribed, SampledForce
+from .eom import CraneParams, check_swing_angles, static_stretch
+from .errors import GantryError, check_nonnegative, check_positive
 from .guards import check_run_size, check_static_sag, check_swing_step
-from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficients
 from .fe.element import shape_functions
-from .params import Frame
+from .params import FRAME_STARTS, Drive, Frame, Initial
+from .result import SimulationResult
+from .simulators import FECrane, RigidCrane, crane_state
 
 __all__ = [
     "FLEXIBILITIES",
@@ -56,174 +63,6 @@ _CRANE_SIGNALS = 40
 
 #: Fewest time steps per period of the frame's first mode [-] (see gantryctl.simulate).
 MIN_STEPS_PER_PERIOD = 4
-
-
-# ----------------------------------------------------------------------------------------
-# drives: what moves the trolley
-# ----------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FixedTrolley:
-    """The trolley held in place (case I): prescribed zero acceleration."""
-
-    mode = "acceleration"
-
-    def __call__(self, t):
-        """Drive input at time ``t`` [s]: 0 m/s^2."""
-        return 0.0
-
-    def initial(self, x0):
-        """Initial position [m] and speed [m/s]."""
-        return x0, 0.0
-
-
-@dataclass(frozen=True)
-class BangBang:
-    """Bang-bang drive force: +F over [0, t1), -F over [t1, 2 t1), then 0.
-
-    Parameters
-    ----------
-    force : float
-        Magnitude F [N].
-    t1 : float
-        Switching time [s]; the force ends at ``2 t1``.
-    """
-
-    force: float
-    t1: float
-    mode = "force"
-
-    def __post_init__(self):
-        check_positive("BangBang.force", self.force, unit="N")
-        check_positive("BangBang.t1", self.t1, unit="s")
-
-    @classmethod
-    def for_distance(cls, distance, total_mass, duration):
-        """The pulse that moves a rigid ``total_mass`` [kg] by ``distance`` [m] in ``duration`` [s].
-
-        Parameters
-        ----------
-        distance : float
-            Travel [m].
-        total_mass : float
-            Trolley plus payload [kg].
-        duration : float
-            Length of the whole pulse 2 t1 [s] (the thesis removes the force at 13 s).
-        """
-        d = check_positive("distance", distance, unit="m")
-        T = check_positive("duration", duration, unit="s")
-        return cls(force=check_positive("total_mass", total_mass, unit="kg") * 4.0 * d / T**2, t1=0.5 * T)
-
-    def __call__(self, t):
-        """Drive force at time ``t`` [s] in [N]."""
-        if t < self.t1:
-            return self.force
-        if t < 2.0 * self.t1:
-            return -self.force
-        return 0.0
-
-    def initial(self, x0):
-        """Initial position [m] and speed [m/s]."""
-        return x0, 0.0
-
-
-@dataclass(frozen=True)
-class Harmonic:
-    """Harmonic drive force ``F sin(omega t)`` for ``t < t_off``.
-
-    Parameters
-    ----------
-    force : float
-        Amplitude [N].
-    omega : float
-        Circular frequency [rad/s].
-    t_off : float
-        Time the force stops [s] (inf: never).
-    """
-
-    force: float
-    omega: float
-    t_off: float = math.inf
-    mode = "force"
-
-    def __post_init__(self):
-        check_positive("Harmonic.force", self.force, unit="N")
-        check_positive("Harmonic.omega", self.omega, unit="rad/s")
-
-    def __call__(self, t):
-        """Drive force at time ``t`` [s] in [N]."""
-        return self.force * math.sin(self.omega * t) if t < self.t_off else 0.0
-
-    def initial(self, x0):
-        """Initial position [m] and speed [m/s]."""
-        return x0, 0.0
-
-
-@dataclass(frozen=True)
-class SampledForce:
-    """Drive force sampled at times ``t``, linearly interpolated, 0 outside.
-
-    Parameters
-    ----------
-    t : array_like
-        Increasing sample times [s].
-    f : array_like
-        Forces [N].
-    """
-
-    t: tuple
-    f: tuple
-    mode = "force"
-
-    def __post_init__(self):
-        t, f = np.asarray(self.t, float), np.asarray(self.f, float)
-        if t.ndim != 1 or t.shape != f.shape or t.size < 2 or np.any(np.diff(t) <= 0):
-            raise GantryError("sampled force needs matching increasing times and values", field="drive.t",
-                              value=(t.shape, f.shape), expected="1-D arrays of one length >= 2, t increasing")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
-            raise GantryError("sampled force contains non-finite values", field="drive.f")
-        object.__setattr__(self, "t", tuple(t))
-        object.__setattr__(self, "f", tuple(f))
-
-    def __call__(self, t):
-        """Drive force at time ``t`` [s] in [N]."""
-        return float(np.interp(t, self.t, self.f, left=0.0, right=0.0))
-
-    def initial(self, x0):
-        """Initial position [m] and speed [m/s]."""
-        return x0, 0.0
-
-
-@dataclass(frozen=True)
-class Prescribed:
-    """A prescribed trolley trajectory (its acceleration drives the crane).
-
-    Parameters
-    ----------
-    trajectory : object
-        A :mod:`gantryctl.loads` trajectory (``position``, ``velocity``,
-        ``acceleration`` of t) [m, m/s, m/s^2], or any object with ``x``, ``xdot``,
-        ``xddot``.
-    """
-
-    trajectory: object
-    mode = "acceleration"
-
-    def _f(self, name, alt, t):
-        tr = self.trajectory
-        fn = getattr(tr, name, None) or getattr(tr, alt, None)
-        if fn is None:
-            raise GantryError("a prescribed trajectory needs position/velocity/acceleration(t)",
-                              field="drive.trajectory", value=type(tr).__name__,
-                              expected="a gantryctl.loads trajectory")
-        return float(np.asarray(fn(t)).ravel()[0])
-
-    def __call__(self, t):
-        """Trolley acceleration at ``t`` [m/s^2]."""
-        return self._f("acceleration", "xddot", t)
-
-    def initial(self, x0=None):
-        """Initial position [m] and speed [m/s] of the trajectory."""
-        return self._f("position", "x", 0.0), self._f("velocity", "xdot", 0.0)
 
 
 # ----------------------------------------------------------------------------------------
@@ -292,9 +131,20 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
 
     Returns
     -------
-    CraneRun
-        Time histories; ``info`` holds the settings, the static deflection at c_p
-        under the crane at its initial position, and the RK4 step limit.
+    SimulationResult
+        The simulator's result (signal names of :mod:`gantryctl.simulators`: the crane
+        states, ``x_T_ddot``, ``f_drive``, ``cp_x, cp_y, cp_z`` and ``<node>_x, _y, _z``,
+        ``contact_fx, _fy, _fz`` on an elastic frame); ``info`` adds the flexibility, the
+        drive, the static deflection at c_p under the crane at its initial position
+        (``static_cp``, elastic frame) and the RK4 step limit.
+
+    Notes
+    -----
+    A drive that switches (:class:`BangBang`, :class:`Harmonic` with ``t_off``) applies
+    its new value from the switch on: a step that ends at a switch on the time grid
+    integrates the old value to its end, the next step starts with the new one, and a
+    switch between grid points splits the step. The frame starts (``"static"``,
+    ``"static_vertical"``) deflected under the crane with the drive's value at t = 0.
     """
     if flexibility not in FLEXIBILITIES:
         raise GantryError("unknown flexibility", field="flexibility", value=flexibility,
@@ -349,140 +199,45 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
         check_swing_step(crane, dt, theta0, phi0)
     c0 = [xs, theta0] + ([] if planar else [phi0]) + ([] if rigid_cable else [d0])
     xc0 = np.array(c0 + [vs] + [0.0] * (len(c0) - 1))
-    inputs = lambda t: (drive(t), 0.0, 0.0)  # noqa: E731
-    cp = fr.cp_node
-    labels = ["cp"] + [str(n) for n in nodes]
-    node_idx = [cp] + [fr.node_index(n) for n in nodes]
     info = {"flexibility": flexibility, "drive": type(drive).__name__, "m_T+m_p": crane.m_T + crane.m_p,
             "g": crane.g, "rk4_dt_limit": rk4_dt_limit(crane, rigid_cable, drive.mode)}
+    if frame_start not in FRAME_STARTS:
+        raise GantryError("unknown initial frame state", field="initial.frame", value=frame_start,
+                          expected=", ".join(FRAME_STARTS))
+    initial = Initial(x_T=xs, theta=theta0, phi=phi0, delta="static" if rigid_cable else d0, x_T_dot=vs,
+                      frame=frame_start)
+    law = Drive(kind=drive.mode)
     if flexibility in ("rigid", "cable"):
-        run = _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, labels, L)
+        sim = RigidCrane(crane, dt, drive=law, planar=planar, rigid_cable=rigid_cable, length=L, compile=compile)
+        res = sim.run(initial, t_end, inputs=drive)
     else:
-        sup = TopBeamSupport(fem)
-        dofs, names = [], []
-        for lab, ni in zip(labels, node_idx):
-            for d in ("ux", "uy", "uz"):
-                dofs.append(fem.dof(ni, d))
-                names.append(f"{lab}.{d}")
-        fidx = fem.free_index(dofs)
-        # a restrained output DOF reads the dummy slot (always zero)
-        fidx = np.where(fidx >= 0, fidx, fem.n_free)
-        C = frame_damping(fem, damping)
-        sim = CoupledSimulator(fem.Mff, C, fem.Kff, sup, crane, dt, rigid_cable=rigid_cable, planar=planar,
-                               trolley=drive.mode, coupling=coupling, output_dofs=fidx, output_names=names,
-                               compile=compile, solver=solver)
-        from .params import FRAME_STARTS
-
-        if frame_start not in FRAME_STARTS:
-            raise GantryError("unknown initial frame state", field="initial.frame", value=frame_start,
-                              expected=", ".join(FRAME_STARTS))
-        q0 = None
-        if frame_start == "rest":
-            q0 = np.zeros(fem.n_free)
-        elif frame_start == "static_vertical":
-            xc_hang = xc0.copy()
-            xc_hang[1:len(c0)] = [0.0] * (len(c0) - 1 - (0 if rigid_cable else 1)) + ([] if rigid_cable else [d0])
-            q0 = sim.static_state(xs, xc_hang, np.array([drive(0.0), 0, 0]))
-        run = sim.run(xc0, t_end, inputs, progress=progress, q0=q0)
-        q_st = sim.static_state(xs, xc0, np.array([drive(0.0), 0, 0]))
-        info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in fem.free_index(dofs[:3])]
-    run.info.update(info)
-    return run
+        sim = FECrane(fem, crane, dt, drive=law, flexibility=flexibility, damping=damping, coupling=coupling,
+                      planar=planar, nodes=nodes, compile=compile, solver=solver)
+        res = sim.run(_static_start(sim, initial, drive(0.0)), t_end, inputs=drive)
+        cs = sim.sim
+        xc0 = crane_state(sim.state_names, crane, initial, rigid_cable)
+        q_st = cs.static_state(xs, xc0, np.array([drive(0.0), 0.0, 0.0]))
+        cp_free = fem.free_index([fem.dof(fr.cp_node, d) for d in ("ux", "uy", "uz")])
+        info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in cp_free]
+    res.info.update(info)
+    return res
 
 
-_RIGID_INTEGRATORS = {}
+def _static_start(sim, initial, u0):
+    """The full-FE simulator's start with the frame deflected under the crane at rest and
+    the drive's value at t = 0 (``frame = "static"`` / ``"static_vertical"``; the deflection
+    cases I/III have always started from), or undeformed (``"rest"``)."""
+    from .simulators import SimState
 
-
-def _rigid_simulate(cm, x0, Ust, p, dt, chunk=1000):
-    """RK4 of the rigid-frame crane with inputs given at the stage times, rolled in CasADi.
-
-    ``Ust`` is (9, N): the 3 inputs at t, t + dt/2 and t + dt of every step.
-    """
-    import casadi as ca
-
-    def step_fn():
-        x = ca.SX.sym("x", cm.n_x)
-        u = ca.SX.sym("u", 9)
-        pp = ca.SX.sym("p", cm.n_p)
-        h = ca.SX.sym("dt")
-        ps = np.zeros(cm.n_ps)
-        def f(xx, i):
-            j = 3 * RK4_STAGE_SAMPLE[i]
-            return cm.rhs(xx, u[j:j + 3], pp, ps)[0]
-
-        return ca.Function("rk4s", [x, u, pp, h], [rk_step(f, x, h)])
-
-    key = (id(cm), chunk)
-    if key not in _RIGID_INTEGRATORS:
-        F = step_fn()
-        x, U, pp, h = ca.MX.sym("x", cm.n_x), ca.MX.sym("U", 9, chunk), ca.MX.sym("p", cm.n_p), ca.MX.sym("h")
-        acc = F.mapaccum(chunk)
-        _RIGID_INTEGRATORS[key] = (F, ca.Function("rk4s_roll", [x, U, pp, h],
-                                                  [acc(x, U, ca.repmat(pp, 1, chunk), ca.repmat(h, 1, chunk))]))
-    F, roll = _RIGID_INTEGRATORS[key]
-    n = Ust.shape[1]
-    out = np.empty((cm.n_x, n + 1))
-    out[:, 0] = x0
-    k, xk = 0, np.asarray(x0, float)
-    while k + chunk <= n:
-        Xc = np.asarray(roll(xk, Ust[:, k:k + chunk], p, dt))
-        out[:, k + 1:k + 1 + chunk] = Xc
-        xk = Xc[:, -1]
-        k += chunk
-    while k < n:  # the remainder, step by step
-        xk = np.asarray(F(xk, Ust[:, k], p, dt)).ravel()
-        out[:, k + 1] = xk
-        k += 1
-    return out
-
-
-def _run_rigid_frame(crane, xc0, drive, inputs, t_end, dt, planar, rigid_cable, labels, L):
-    """Crane on a rigid frame: the monolithic CasADi integrator (RK4, many steps per call)."""
-    t_end = check_positive("t_end", t_end, unit="s")
-    dt = check_positive("dt", dt, unit="s")
-    lim = rk4_dt_limit(crane, rigid_cable, drive.mode)
-    if dt > lim:
-        raise GantryError("time step too large for RK4 on the crane's fastest mode", field="dt", value=dt,
-                          expected=f"dt <= {lim:.4g} s for these crane parameters")
-    cm = build_crane_model(rigid_field(), rigid_cable=rigid_cable, planar=planar, trolley=drive.mode)
-    nst = int(round(t_end / dt))
-    time = np.arange(nst + 1) * dt
-    # inputs at the RK4 stage times, one-sided at the step ends (see stage_inputs)
-    Ust = stage_inputs(inputs, nst, dt).reshape(nst, 9)
-    X = _rigid_simulate(cm, xc0, Ust.T, cm.pack_params(crane), dt)
-    U = np.array([inputs(t) for t in time[:-1]], dtype=float).T
-    if not np.all(np.isfinite(X)):
-        k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
-        raise SimulationError("the state became non-finite", field="state", value=f"t = {time[k]:.4g} s")
-    names = cm.crane_state_names
-    ix = names.index("x_T")
-    off = np.flatnonzero((X[ix] < -1e-9 * L) | (X[ix] > L * (1 + 1e-9)))
-    trunc = {}
-    if off.size:  # the trolley reached the end of the beam: keep what came before, marked
-        k = int(off[0])
-        trunc = {"truncated": True, "message": f"the trolley left the top beam at t = {time[k]:.4g} s "
-                                               f"(x_T = {float(X[ix, k]):.4g} m, 0 <= x_T <= {L:g} m)"}
-        nst = k - 1
-        X, time, U = X[:, :k], time[:k], U[:, :k - 1]
-    crane_h = np.zeros((nst + 1, 8))
-    for i, nm in enumerate(names):
-        crane_h[:, CraneRun.CRANE_NAMES.index(nm)] = X[i]
-    # accelerations and drive force from the rhs at the stored states
-    xdd = np.zeros(nst + 1)
-    drv = np.zeros(nst + 1)
-    p = cm.pack_params(crane)
-    Uf = np.vstack([U.T, U.T[-1:]]) if nst else np.zeros((1, 3))
-    ixd = names.index("x_T_dot")
-    F = cm.crane_rhs.map(nst + 1)
-    xd, _, fd = F(X, np.zeros((0, nst + 1)), np.zeros((0, nst + 1)), np.zeros((0, nst + 1)), Uf.T,
-                  np.repeat(p[:, None], nst + 1, axis=1))
-    xdd[:] = np.asarray(xd)[ixd]
-    drv[:] = np.asarray(fd).ravel()
-    names_out = tuple(f"{lab}.{d}" for lab in labels for d in ("ux", "uy", "uz"))
-    return CraneRun(time, crane_h, xdd, drv, np.zeros((nst + 1, len(names_out))), names_out,
-                    np.zeros((nst + 1, 3)), np.ones(nst + 1, dtype=int),
-                    {"coupling": "none (rigid frame)", "dt": dt, "n_steps": nst, "crane_state_names": names,
-                     "trolley": drive.mode, "truncated": bool(trunc), **trunc})
+    if initial.frame == "rest":
+        return initial
+    cs = sim.sim
+    u = np.array([float(u0), 0.0, 0.0])
+    hang = initial if initial.frame == "static" else dataclasses.replace(initial, theta=0.0, phi=0.0)
+    xc = crane_state(sim.state_names, sim.crane, initial, sim.rigid_cable)
+    q0 = cs.static_state(initial.x_T, crane_state(sim.state_names, sim.crane, hang, sim.rigid_cable), u)
+    st = cs.start(xc, u, q0=q0)
+    return SimState(0.0, st.xc.copy(), frame=st)
 
 
 # ----------------------------------------------------------------------------------------
@@ -721,7 +476,7 @@ def _drive_from(dr, kind, crane, p):
 
 
 def run_crane_specs(specs, *, progress=None):
-    """Run every :class:`CraneRunSpec`; returns ``{label: CraneRun}`` in order.
+    """Run every :class:`CraneRunSpec`; returns ``{label: SimulationResult}`` in order.
 
     Parameters
     ----------
@@ -785,7 +540,7 @@ def static_cp_path(model, x_T, weight):
 _NOISE_DEG = 1e-6
 
 
-def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0, frame=None):
+def crane_summary(run: SimulationResult, *, rigid: SimulationResult | None = None, fmax=5.0, frame=None):
     """JSON-ready figures of a case I/III run.
 
     Dominant swing frequencies (sub-bin FFT peak, :func:`gantryctl.analysis.peak_frequency`;
@@ -798,9 +553,9 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0, fra
 
     Parameters
     ----------
-    run : CraneRun
-        The run.
-    rigid : CraneRun, optional
+    run : SimulationResult
+        The run (:func:`run_crane`, a simulator's ``run``).
+    rigid : SimulationResult, optional
         Rigid-model run on the same time grid, for Delta theta and Delta phi.
     fmax : float
         Upper frequency bound of the swing-frequency search [Hz].
@@ -811,15 +566,17 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0, fra
 
     dt = float(run.time[1] - run.time[0])
     out = {"flexibility": run.info.get("flexibility"), "t_end": float(run.time[-1]), "dt": dt}
+    zero = np.zeros(run.time.size)
     for ang in ("theta", "phi"):
-        x = run[ang]
+        x = run[ang] if ang in run else zero  # a planar model has no phi
         if np.degrees(np.ptp(x)) > _NOISE_DEG:
             out[f"f_{ang}_hz"] = float(peak_frequency(x, dt, fmax=fmax))
         out[f"max_abs_{ang}_deg"] = float(np.degrees(np.abs(x).max()))
         if rigid is not None:
-            n = min(x.size, rigid[ang].size)
-            out[f"max_abs_delta_{ang}_deg"] = float(np.degrees(np.abs(x[:n] - rigid[ang][:n]).max()))
-    if np.ptp(run["delta"]) > 0:
+            xr = rigid[ang] if ang in rigid else np.zeros(rigid.time.size)
+            n = min(x.size, xr.size)
+            out[f"max_abs_delta_{ang}_deg"] = float(np.degrees(np.abs(x[:n] - xr[:n]).max()))
+    if "delta" in run and np.ptp(run["delta"]) > 0:
         out["max_delta_m"] = float(run["delta"].max())
     flexible_frame = run.info.get("flexibility") in ("frame", "full")
     static = None
@@ -830,8 +587,8 @@ def crane_summary(run: CraneRun, *, rigid: CraneRun | None = None, fmax=5.0, fra
         # the deflection under the crane at rest in its initial state (swung cable included)
         for i, d in enumerate(("ux", "uy", "uz")):
             out[f"static_start_cp_{d}_m"] = float(start[i])
-    names = [f"cp.{d}" for d in ("ux", "uy", "uz")]
-    if all(nm in run.frame_names for nm in names):
+    names = [f"cp_{d}" for d in "xyz"]
+    if all(nm in run for nm in names):
         Y = np.column_stack([run[nm] for nm in names])
         dafs = daf(Y, static) if static is not None else None  # rtol against the largest (vertical)
         for i, d in enumerate(("ux", "uy", "uz")):
@@ -887,7 +644,8 @@ class MSDPendulum:
         return (math.sqrt(self.g / self.l) / (2 * math.pi), math.sqrt(self.K / (self.M + self.m)) / (2 * math.pi))
 
     def run(self, *, theta0, y0=0.0, t_end, dt, force=None, coupling="corrected", compile=True):
-        """Integrate; returns a :class:`CraneRun` with the MSD displacement as output "y".
+        """Integrate; returns a :class:`~gantryctl.result.SimulationResult` with the MSD
+        displacement as output ``y`` [m] (see :meth:`CoupledSimulator.run`).
 
         Parameters
         ----------

@@ -64,7 +64,6 @@ __all__ = [
     "DirectSupport",
     "MovingNewmark",
     "CoupledSimulator",
-    "CraneRun",
     "rk4_dt_limit",
     "stage_inputs",
 ]
@@ -1079,74 +1078,8 @@ def rk4_dt_limit(params: CraneParams, rigid_cable=False, trolley="force"):
 # ----------------------------------------------------------------------------------------
 # results
 # ----------------------------------------------------------------------------------------
-@dataclass
-class CraneRun:
-    """Time histories of a coupled run (preallocated arrays).
-
-    Attributes
-    ----------
-    time : ndarray, shape (n,)
-        Time [s].
-    crane : ndarray, shape (n, 8)
-        ``x_T, theta, phi, delta`` [m, rad, rad, m] and their rates; entries a reduced
-        model does not have stay zero.
-    x_ddot : ndarray, shape (n,)
-        Trolley acceleration [m/s^2].
-    drive : ndarray, shape (n,)
-        Drive force on the trolley [N] (given in force mode, required in acceleration mode).
-    frame : ndarray, shape (n, n_out)
-        Frame displacements at the output DOFs [m, rad].
-    frame_names : tuple of str
-        Labels of the frame outputs ("cp.ux", ...).
-    contact_force : ndarray, shape (n, 3)
-        Force the crane exerts on the top beam at the trolley (x, y, z) [N].
-    iterations : ndarray of int, shape (n,)
-        Coupling iterations per step (1 for the thesis scheme).
-    info : dict
-        Settings and diagnostics.
-    """
-
-    time: np.ndarray
-    crane: np.ndarray
-    x_ddot: np.ndarray
-    drive: np.ndarray
-    frame: np.ndarray
-    frame_names: tuple
-    contact_force: np.ndarray
-    iterations: np.ndarray
-    info: dict = field(default_factory=dict)
-
-    CRANE_NAMES = ("x_T", "theta", "phi", "delta", "x_T_dot", "theta_dot", "phi_dot", "delta_dot")
-
-    def __getitem__(self, name):
-        """A history by name: crane state names, frame output names, 'time', 'x_ddot', 'drive'."""
-        if name in self.CRANE_NAMES:
-            return self.crane[:, self.CRANE_NAMES.index(name)]
-        if name in self.frame_names:
-            return self.frame[:, self.frame_names.index(name)]
-        if name in ("time", "x_ddot", "drive"):
-            return getattr(self, name)
-        raise GantryError("unknown output", field="name", value=name,
-                          expected=", ".join(self.CRANE_NAMES + tuple(self.frame_names)))
-
-    def to_pandas(self):
-        """A DataFrame indexed by time (pandas is imported on demand)."""
-        import pandas as pd
-
-        cols = {n: self.crane[:, i] for i, n in enumerate(self.CRANE_NAMES)}
-        cols["x_ddot"] = self.x_ddot
-        cols["drive"] = self.drive
-        cols.update({n: self.frame[:, i] for i, n in enumerate(self.frame_names)})
-        for i, d in enumerate("xyz"):
-            cols[f"contact_f{d}"] = self.contact_force[:, i]
-        return pd.DataFrame(cols, index=pd.Index(self.time, name="time"))
-
-    def save(self, path):
-        """Write the arrays to a ``.npz`` file (no pickle)."""
-        np.savez_compressed(path, time=self.time, crane=self.crane, crane_names=np.array(self.CRANE_NAMES),
-                            x_ddot=self.x_ddot, drive=self.drive, frame=self.frame,
-                            frame_names=np.array(self.frame_names), contact_force=self.contact_force,
-                            iterations=self.iterations)
+#: Crane state names in the order of the internal record (a reduced model leaves some out).
+_CRANE_NAMES = ("x_T", "theta", "phi", "delta", "x_T_dot", "theta_dot", "phi_dot", "delta_dot")
 
 
 # ----------------------------------------------------------------------------------------
@@ -1438,7 +1371,12 @@ class CoupledSimulator:
 
         Returns
         -------
-        CraneRun
+        SimulationResult
+            States: the crane model's state names; outputs: the states, ``x_T_ddot``,
+            ``f_drive``, the ``output_names``, ``contact_fx, contact_fy, contact_fz`` (the
+            force of the crane on the structure [N]) and ``energy`` when recorded; input:
+            the drive value at each time level (``f_x`` [N] or ``a_x`` [m/s^2]).
+            ``info["iterations"]``: coupling passes per step.
         """
         t_end = check_positive("t_end", t_end, unit="s")
         if t_end < self.dt:
@@ -1496,11 +1434,11 @@ class CoupledSimulator:
             if exc.field != "x_T" or "left the top beam" not in str(exc):
                 raise
             # the trolley reached the end of the beam: return what was computed, marked
-            return rec.run(time, upto=k, message=str(exc))
+            return rec.run(time, Uin, upto=k, message=str(exc))
         finally:
             if bar is not None:
                 bar.close()
-        return rec.run(time)
+        return rec.run(time, Uin)
 
     def start(self, xc0, u0, *, q0=None, v0=None, structure_load=None):
         """The coupled state at t = 0, ready to step (see :class:`CoupledStepper`).
@@ -2071,12 +2009,12 @@ class _NativeLoop:
 
 
 class _CraneRecord:
-    """Preallocated histories of a coupled run (the :class:`CraneRun` arrays)."""
+    """Preallocated histories of a coupled run (internal; :meth:`run` returns the result)."""
 
     def __init__(self, sim, st, nst, energy):
         self.sim = sim
         names = st.names
-        self.col = [CraneRun.CRANE_NAMES.index(nm_) for nm_ in names]
+        self.col = [_CRANE_NAMES.index(nm_) for nm_ in names]
         self.col_sl = slice(0, 8) if list(self.col) == list(range(8)) else self.col
         self.crane = np.zeros((nst + 1, 8))
         self.xdd = np.zeros(nst + 1)
@@ -2116,19 +2054,28 @@ class _CraneRecord:
         self.its[sl] = st.last[3]
         self.outs[sl] = R[:, nxc + 5:]
 
-    def run(self, time, upto=None, message=None):
-        """The :class:`CraneRun` of the recorded histories (the first ``upto`` levels of a
-        run that stopped early, marked ``info["truncated"]``)."""
+    def run(self, time, Uin, upto=None, message=None):
+        """The :class:`~gantryctl.result.SimulationResult` of the recorded histories (the
+        first ``upto`` levels of a run that stopped early, marked ``info["truncated"]``)."""
+        from .result import SimulationResult
+
         sim = self.sim
         n = len(time) if upto is None else int(upto)
         info = {"coupling": sim.coupling, "dt": sim.dt, "n_steps": n - 1, "n_free": sim.n,
-                "crane_state_names": self.names, "trolley": sim.trolley, "truncated": upto is not None}
+                "crane_state_names": list(self.names), "trolley": sim.trolley, "truncated": upto is not None,
+                "iterations": self.its[:n].tolist()}
         if message is not None:
             info["message"] = message
+        X = self.crane[:n, self.col]
+        cols = [X, self.xdd[:n, None], self.drv[:n, None], self.outs[:n], self.cf[:n]]
+        names = (tuple(self.names) + ("x_T_ddot", "f_drive") + tuple(sim.out_names)
+                 + ("contact_fx", "contact_fy", "contact_fz"))
         if self.E is not None:
-            info["energy"] = self.E[:n]
-        return CraneRun(time[:n], self.crane[:n], self.xdd[:n], self.drv[:n], self.outs[:n], sim.out_names,
-                        self.cf[:n], self.its[:n], info)
+            cols.append(self.E[:n, None])
+            names += ("energy",)
+        inp = "f_x" if sim.trolley == "force" else "a_x"
+        return SimulationResult(time[:n], X.T, np.hstack(cols).T, np.asarray(Uin)[:n, :1].T, self.names, names,
+                                (inp,), info)
 
 
 def _progress(progress, n):

@@ -10,17 +10,24 @@ The drive law is written once (:func:`drive_law`) over an array module, so the s
 expression runs inside the compiled CasADi steps of the rigid and reduced simulators and
 in NumPy in the full-FE simulator. It is evaluated at the start of each integration step
 from the trolley velocity there and held over the step.
+
+The open-loop drives of load cases I and III are functions of time here too:
+:class:`FixedTrolley` (case I), :class:`BangBang`, :class:`Harmonic`, :class:`SampledForce`
+and :class:`Prescribed` (a trajectory); ``mode`` says whether they give the drive force
+or the trolley acceleration. Piecewise-constant ones declare their ``switch_times``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import GantryError, check_positive
 from .params import Drive
 
-__all__ = ["Drive", "drive_law", "plant_mode"]
+__all__ = ["Drive", "drive_law", "plant_mode", "FixedTrolley", "BangBang", "Harmonic", "SampledForce", "Prescribed"]
 
 
 def plant_mode(drive: Drive):
@@ -75,3 +82,182 @@ def drive_law(drive: Drive, command, v, h, *, fmin=np.fmin, fmax=np.fmax):
     if not math.isinf(drive.v_max):
         a = fmin(fmax(a, (-drive.v_max - v) / h), (drive.v_max - v) / h)
     return a
+
+
+# ----------------------------------------------------------------------------------------
+# open-loop drives of load cases I and III: what moves the trolley, as functions of time
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FixedTrolley:
+    """The trolley held in place (case I): prescribed zero acceleration."""
+
+    mode = "acceleration"
+
+    def __call__(self, t):
+        """Drive input at time ``t`` [s]: 0 m/s^2."""
+        return 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class BangBang:
+    """Bang-bang drive force: +F over [0, t1), -F over [t1, 2 t1), then 0.
+
+    Parameters
+    ----------
+    force : float
+        Magnitude F [N].
+    t1 : float
+        Switching time [s]; the force ends at ``2 t1``.
+    """
+
+    force: float
+    t1: float
+    mode = "force"
+
+    def __post_init__(self):
+        check_positive("BangBang.force", self.force, unit="N")
+        check_positive("BangBang.t1", self.t1, unit="s")
+
+    @property
+    def switch_times(self):
+        """The switches ``t1, 2 t1`` [s]: the simulators split a step there (the new value
+        applies from the switch on)."""
+        return (self.t1, 2.0 * self.t1)
+
+    @classmethod
+    def for_distance(cls, distance, total_mass, duration):
+        """The pulse that moves a rigid ``total_mass`` [kg] by ``distance`` [m] in ``duration`` [s].
+
+        Parameters
+        ----------
+        distance : float
+            Travel [m].
+        total_mass : float
+            Trolley plus payload [kg].
+        duration : float
+            Length of the whole pulse 2 t1 [s] (the thesis removes the force at 13 s).
+        """
+        d = check_positive("distance", distance, unit="m")
+        T = check_positive("duration", duration, unit="s")
+        return cls(force=check_positive("total_mass", total_mass, unit="kg") * 4.0 * d / T**2, t1=0.5 * T)
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        if t < self.t1:
+            return self.force
+        if t < 2.0 * self.t1:
+            return -self.force
+        return 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    """Harmonic drive force ``F sin(omega t)`` for ``t < t_off``.
+
+    Parameters
+    ----------
+    force : float
+        Amplitude [N].
+    omega : float
+        Circular frequency [rad/s].
+    t_off : float
+        Time the force stops [s] (inf: never).
+    """
+
+    force: float
+    omega: float
+    t_off: float = math.inf
+    mode = "force"
+
+    def __post_init__(self):
+        check_positive("Harmonic.force", self.force, unit="N")
+        check_positive("Harmonic.omega", self.omega, unit="rad/s")
+
+    @property
+    def switch_times(self):
+        """Where the force stops (a jump unless ``omega t_off`` is a multiple of pi) [s]."""
+        return (self.t_off,) if math.isfinite(self.t_off) else ()
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        return self.force * math.sin(self.omega * t) if t < self.t_off else 0.0
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class SampledForce:
+    """Drive force sampled at times ``t``, linearly interpolated, 0 outside.
+
+    Parameters
+    ----------
+    t : array_like
+        Increasing sample times [s].
+    f : array_like
+        Forces [N].
+    """
+
+    t: tuple
+    f: tuple
+    mode = "force"
+
+    def __post_init__(self):
+        t, f = np.asarray(self.t, float), np.asarray(self.f, float)
+        if t.ndim != 1 or t.shape != f.shape or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise GantryError("sampled force needs matching increasing times and values", field="drive.t",
+                              value=(t.shape, f.shape), expected="1-D arrays of one length >= 2, t increasing")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+            raise GantryError("sampled force contains non-finite values", field="drive.f")
+        object.__setattr__(self, "t", tuple(t))
+        object.__setattr__(self, "f", tuple(f))
+
+    def __call__(self, t):
+        """Drive force at time ``t`` [s] in [N]."""
+        return float(np.interp(t, self.t, self.f, left=0.0, right=0.0))
+
+    def initial(self, x0):
+        """Initial position [m] and speed [m/s]."""
+        return x0, 0.0
+
+
+@dataclass(frozen=True)
+class Prescribed:
+    """A prescribed trolley trajectory (its acceleration drives the crane).
+
+    Parameters
+    ----------
+    trajectory : object
+        A :mod:`gantryctl.loads` trajectory (``position``, ``velocity``,
+        ``acceleration`` of t) [m, m/s, m/s^2], or any object with ``x``, ``xdot``,
+        ``xddot``.
+    """
+
+    trajectory: object
+    mode = "acceleration"
+
+    def _f(self, name, alt, t):
+        tr = self.trajectory
+        fn = getattr(tr, name, None) or getattr(tr, alt, None)
+        if fn is None:
+            raise GantryError("a prescribed trajectory needs position/velocity/acceleration(t)",
+                              field="drive.trajectory", value=type(tr).__name__,
+                              expected="a gantryctl.loads trajectory")
+        return float(np.asarray(fn(t)).ravel()[0])
+
+    def __call__(self, t):
+        """Trolley acceleration at ``t`` [m/s^2]."""
+        return self._f("acceleration", "xddot", t)
+
+    def initial(self, x0=None):
+        """Initial position [m] and speed [m/s] of the trajectory."""
+        return self._f("position", "x", 0.0), self._f("velocity", "xdot", 0.0)

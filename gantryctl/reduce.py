@@ -41,7 +41,6 @@ __all__ = [
     "ModalBasis",
     "modal_basis",
     "ReducedPlant",
-    "PlantResult",
     "reference_rhs",
     "INTEGRATION_METHODS",
 ]
@@ -935,101 +934,6 @@ def _core(n, ne, rigid_cable, planar, trolley):
 
 
 # ----------------------------------------------------------------------------------------
-# results
-# ----------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True, eq=False)
-class PlantResult:
-    """A simulation of the reduced plant: preallocated arrays with labels.
-
-    Parameters
-    ----------
-    time : numpy.ndarray
-        Sample times [s], shape ``(nt,)``.
-    states : numpy.ndarray
-        States, shape ``(nt, n_x)``.
-    inputs : numpy.ndarray
-        All three eom inputs ``(f_x | a_x, f_z, f_h)`` held from each sample to the next,
-        shape ``(nt, 3)`` (the last row repeats the last input).
-    outputs : numpy.ndarray
-        Outputs, shape ``(nt, n_y)``.
-    state_names, input_names, output_names : tuple of str
-        Labels of the columns.
-    """
-
-    time: np.ndarray
-    states: np.ndarray
-    inputs: np.ndarray
-    outputs: np.ndarray
-    state_names: tuple
-    input_names: tuple
-    output_names: tuple
-
-    def output(self, name):
-        """One output history by name.
-
-        Parameters
-        ----------
-        name : str
-            Output name.
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        try:
-            return self.outputs[:, self.output_names.index(name)]
-        except ValueError:
-            raise GantryError("unknown output", field="outputs", value=name,
-                              expected="one of " + ", ".join(self.output_names)) from None
-
-    def state(self, name):
-        """One state history by name.
-
-        Parameters
-        ----------
-        name : str
-            State name.
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        try:
-            return self.states[:, self.state_names.index(name)]
-        except ValueError:
-            raise GantryError("unknown state", field="states", value=name,
-                              expected="one of " + ", ".join(self.state_names[:8]) + ", ...") from None
-
-    def to_pandas(self):
-        """A DataFrame indexed by time with outputs, inputs and states as columns.
-
-        Returns
-        -------
-        pandas.DataFrame
-        """
-        import pandas as pd
-
-        cols = {}
-        for block, names in ((self.outputs, self.output_names), (self.inputs, self.input_names),
-                             (self.states, self.state_names)):
-            for j, nm in enumerate(names):
-                cols.setdefault(nm, block[:, j])
-        return pd.DataFrame(cols, index=pd.Index(self.time, name="time"))
-
-    def save(self, path):
-        """Save as ``.npz`` (arrays and names; no pickle).
-
-        Parameters
-        ----------
-        path : str or pathlib.Path
-            File name.
-        """
-        np.savez(path, time=self.time, states=self.states, inputs=self.inputs, outputs=self.outputs,
-                 state_names=np.array(self.state_names), input_names=np.array(self.input_names),
-                 output_names=np.array(self.output_names))
-
-
-# ----------------------------------------------------------------------------------------
 # the reduced nonlinear plant
 # ----------------------------------------------------------------------------------------
 class ReducedPlant:
@@ -1549,7 +1453,10 @@ class ReducedPlant:
 
         Returns
         -------
-        PlantResult
+        SimulationResult
+            States ``(n_x, nt)``, the plant's outputs, and all three eom inputs
+            ``(f_x | a_x, f_z, f_h)`` held from each sample to the next (the last column
+            repeats the last input).
 
         Raises
         ------
@@ -1605,8 +1512,12 @@ class ReducedPlant:
                 raise GantryError(f"the trolley leaves the top beam at t = {t[i]:.6g} s", field="x_T",
                                   value=float(X[i, 0]), expected=f"0..{L:g} m")
         Uf = np.concatenate([U.T, U.T[-1:]], axis=0) if N else np.zeros((1, 3))
-        return PlantResult(t, X, Uf, self.outputs_of(X), self.state_names, self.all_input_names,
-                           self.output_names)
+        from .result import SimulationResult
+
+        info = {"simulator": "reduced-plant", "dt": dt, "method": method, "substeps": substeps,
+                "n_modes": self.n_modes, "trolley": self.trolley}
+        return SimulationResult(t, X.T, self.outputs_of(X).T, Uf.T, self.state_names, self.output_names,
+                                self.all_input_names, info)
 
     def to_nlsys(self, name=None):
         """The plant as a python-control ``NonlinearIOSystem``.

@@ -1,7 +1,8 @@
 """Figures and the self-contained HTML report, drawn from result objects only.
 
 Nothing here simulates or linearizes: every function takes results (a
-:class:`~gantryctl.result.SimulationResult`, a moving-load ``SimResult``, a
+:class:`~gantryctl.result.SimulationResult` (of a simulator, of a case I/III run or of a
+moving load), a
 :class:`~gantryctl.fe.assemble.Modes`, a :class:`~gantryctl.linearize.PlantFamily`, a
 :class:`~gantryctl.linearize.PoleMigration`, :class:`~gantryctl.analysis.TransferMetrics`)
 and returns a :class:`matplotlib.figure.Figure`. Figures are built on
@@ -163,14 +164,14 @@ def _check_results(results, what="results"):
 
 
 # ----------------------------------------------------------------------------------------
-# the case I/III figure of ``gantryctl simulate --plot`` (CraneRun)
+# the case I/III figure of ``gantryctl simulate --plot``
 # ----------------------------------------------------------------------------------------
 def phase_portrait(run, angle="theta"):
     """The phase-plane trajectory of a swing angle.
 
     Parameters
     ----------
-    run : CraneRun or SimulationResult
+    run : SimulationResult
         A case I/III run.
     angle : {"theta", "phi"}
         Which swing angle.
@@ -191,7 +192,7 @@ def crane_figure(runs, *, title=None):
 
     Parameters
     ----------
-    runs : dict of str to CraneRun
+    runs : dict of str to SimulationResult
         Runs to draw; a run whose flexibility is "rigid" is the reference for the
         deviations (drawn dashed).
     title : str, optional
@@ -213,12 +214,13 @@ def crane_figure(runs, *, title=None):
         c = colors[lab]
         ls = "--" if r is rigid else "-"
         ax[0, 0].plot(t, deg(r["theta"]), ls, color=c, label=lab, lw=1)
-        ax[0, 1].plot(t, deg(r["phi"]), ls, color=c, label=lab, lw=1)
+        if "phi" in r:  # a planar model has no phi
+            ax[0, 1].plot(t, deg(r["phi"]), ls, color=c, label=lab, lw=1)
         if rigid is not None and r is not rigid and rigid.time.size == t.size:
             ax[0, 2].plot(t, deg(r["theta"] - rigid["theta"]), color=c, label=f"{lab}: dtheta", lw=1)
-        if "cp.uy" in r.frame_names and np.ptp(r["cp.uy"]) > 0:
-            for d, lsd in (("ux", ":"), ("uy", "-"), ("uz", "-.")):
-                ax[1, 0].plot(t, 1e3 * r[f"cp.{d}"], lsd, color=c, lw=1, label=f"{lab} {d}")
+        if "cp_y" in r and np.ptp(r["cp_y"]) > 0:
+            for d, lsd in (("x", ":"), ("y", "-"), ("z", "-.")):
+                ax[1, 0].plot(t, 1e3 * r[f"cp_{d}"], lsd, color=c, lw=1, label=f"{lab} u{d}")
             st = r.info.get("static_cp")
             if st is not None:
                 ax[1, 0].axhline(1e3 * st[1], color="k", lw=0.6, ls="--")
@@ -248,7 +250,7 @@ def save_crane_figure(runs, path, *, title=None, dpi=110):
 
     Parameters
     ----------
-    runs : dict of str to CraneRun
+    runs : dict of str to SimulationResult
         Runs to draw.
     path : str or Path
         Output file.
@@ -343,7 +345,7 @@ def moving_load_figure(results, *, component="y", zoom=2.0):
 
     Parameters
     ----------
-    results : dict of str to SimResult
+    results : dict of str to SimulationResult
         Moving-load results (:func:`~gantryctl.simulate.simulate_moving_load`) by label.
     component : {"x", "y", "z"}, optional
         Displacement component of c_p.
@@ -357,7 +359,6 @@ def moving_load_figure(results, *, component="y", zoom=2.0):
     _check_results(results)
     if component not in ("x", "y", "z"):
         raise GantryError("unknown component", field="component", value=component, expected="x, y or z")
-    j = "xyz".index(component)
     colors = model_colors(list(results))
     fig = _figure(11, 4.2)
     ax = fig.subplots(1, 2)
@@ -367,8 +368,9 @@ def moving_load_figure(results, *, component="y", zoom=2.0):
         c = colors[lab]
         win = np.abs(r.time - t_mid) <= 0.5 * zoom
         for a, sel, lw in ((ax[0], slice(None), 0.8), (ax[1], win, 1.3)):
-            a.plot(r.time[sel], 1e3 * r.cp[sel, j], color=c, lw=lw, label=f"{lab}: dynamic")
-            a.plot(r.time[sel], 1e3 * r.cp_static[sel, j], "--", color=c, lw=1.0, label=f"{lab}: static")
+            a.plot(r.time[sel], 1e3 * r[f"cp_{component}"][sel], color=c, lw=lw, label=f"{lab}: dynamic")
+            a.plot(r.time[sel], 1e3 * r[f"cp_static_{component}"][sel], "--", color=c, lw=1.0,
+                   label=f"{lab}: static")
     ax[0].set(xlabel="t [s]", ylabel=f"c_p {name} [mm]", title="the whole crossing")
     ax[1].set(xlabel="t [s]", ylabel=f"c_p {name} [mm]", title=f"zoom: {zoom:g} s around mid-span")
     for a in ax:

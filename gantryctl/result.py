@@ -244,6 +244,42 @@ class SimulationResult:
     def __contains__(self, name):
         return name == "time" or name in self.names
 
+    def stack(self, names):
+        """Several histories side by side, shape ``(nt, len(names))`` (``cp_x, cp_y, cp_z``
+        as one array, as :func:`~gantryctl.analysis.daf` takes them).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Signal names.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
+        return np.column_stack([self[n] for n in names]) if len(names) else np.zeros((self.time.size, 0))
+
+    def head(self, n, info=None):
+        """The first ``n`` samples (a run cut short after the fact, e.g. at a slack cable).
+
+        Parameters
+        ----------
+        n : int
+            Number of samples kept, ``1 <= n``.
+        info : dict, optional
+            The new ``info`` (default a copy of this one).
+
+        Returns
+        -------
+        SimulationResult
+        """
+        n = int(n)
+        if n < 1:
+            raise GantryError("a result keeps at least one sample", field="n", value=n, expected=">= 1")
+        return SimulationResult(self.time[:n], self.states[:, :n], self.outputs[:, :n], self.inputs[:, :n],
+                                self.state_names, self.output_names, self.input_names,
+                                dict(self.info) if info is None else info)
+
     def dt(self):
         """The recording interval [s] (time between two stored samples)."""
         return float(self.time[1] - self.time[0]) if self.time.size > 1 else float(self.info.get("dt", 0.0))

@@ -1,4 +1,4 @@
-"""Time simulation of the load cases; the result object :class:`SimResult`.
+"""Time simulation of load case II and the scenario files of every case.
 
 Case II (thesis Sec. 4.4 and 5.5): a trolley with a stationary payload crosses the top
 beam along a prescribed trajectory, either as a **moving force** (its weight, no inertia)
@@ -8,19 +8,18 @@ factored once and the moving element applied as a low-rank update
 (:mod:`gantryctl.newmark`).
 
 The case-II code is kept in its own functions (``_case2_*`` and
-:func:`simulate_moving_load`); cases I and III (the crane) add theirs next to it and
-reuse :class:`SimResult`, whose ``series`` dict takes any further named histories.
-Scenario files (``models/case2_*.toml``) are read by :func:`load_scenario` and run by
+:func:`simulate_moving_load`); it returns the one result type
+:class:`~gantryctl.result.SimulationResult` with the signal names of
+:func:`moving_load_output_names` (``cp_x, cp_y, cp_z`` as from every simulator). Scenario files (``models/case2_*.toml``) are read by :func:`load_scenario` and run by
 :func:`run_scenario`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,7 @@ from .loads import (STANDARD_GRAVITY, TopBeam, Trajectory, moving_mass_factors,
                     trajectory_from_dict, weight_force)
 from .newmark import MovingChunk, NewmarkConstants, NewmarkSolver, rayleigh_damping
 from .params import DOF_NAMES, Frame
+from .result import SimulationResult
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -41,7 +41,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "SimResult",
+    "moving_load_output_names",
     "simulate_moving_load",
     "Case2Spec",
     "Scenario",
@@ -55,128 +55,42 @@ _XYZ = ("x", "y", "z")
 
 
 # --------------------------------------------------------------------------------------
-# result
+# result: case II in the one result type
 # --------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class SimResult:
-    """Histories of one simulation, as preallocated arrays with labels.
+def moving_load_output_names(node_labels=()):
+    """The output names of a case-II result (:func:`simulate_moving_load`).
 
-    Attributes
+    ``x_T, x_T_dot, x_T_ddot`` [m, m/s, m/s^2] (the prescribed trolley motion);
+    ``cp_x, cp_y, cp_z`` [m] (c_p's displacement, as every simulator names it) and
+    ``cp_static_x, cp_static_y, cp_static_z`` [m] (its static displacement under the load at
+    the same place); ``<label>_x, _y, _z`` and ``<label>_static_x, ...`` of each further
+    node; ``element`` (top-beam element under the load) and ``on_beam`` (1 while the load
+    is on the beam, 0 after it has left).
+
+    Parameters
     ----------
-    case : str
-        Load case: ``"II-force"`` or ``"II-mass"`` (cases I and III add their own).
-    label : str
-        Name of the run within its scenario.
-    time : ndarray, shape (nt,)
-        Time levels [s].
-    x_T : ndarray, shape (nt,)
-        Trolley position along the top beam [m].
-    cp : ndarray, shape (nt, 3)
-        Displacement of the top-beam centre c_p in global x, y, z [m].
-    cp_static : ndarray, shape (nt, 3)
-        Static displacement of c_p for the same load at the same place [m].
-    node_labels : tuple of str
+    node_labels : sequence of str, optional
         Further output nodes.
-    nodes : ndarray, shape (nt, n_nodes, 3)
-        Their displacements in x, y, z [m].
-    nodes_static : ndarray, shape (nt, n_nodes, 3)
-        Their static displacements [m].
-    series : dict of str -> ndarray
-        Further named histories over ``time`` (``x_T_dot`` [m/s], ``x_T_ddot`` [m/s^2],
-        ``element`` (top-beam element index under the load), ...).
-    meta : dict
-        JSON-ready description of the run (frame, load, dt, damping, method, timing).
-    states : ndarray, shape (nt, n_free), optional
-        Every free-DOF displacement vector, when asked for.
+
+    Returns
+    -------
+    tuple of str
     """
-
-    case: str
-    label: str
-    time: np.ndarray
-    x_T: np.ndarray
-    cp: np.ndarray
-    cp_static: np.ndarray
-    node_labels: tuple = ()
-    nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
-    nodes_static: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
-    series: dict = field(default_factory=dict)
-    meta: dict = field(default_factory=dict)
-    states: np.ndarray | None = None
-
-    @property
-    def n_times(self):
-        """Number of time levels."""
-        return self.time.size
-
-    def columns(self):
-        """All histories as an ordered dict of 1-D arrays named for a table."""
-        cols = {"time": self.time, "x_T": self.x_T}
-        for i, d in enumerate(_XYZ):
-            cols[f"cp_{d}"] = self.cp[:, i]
-        for i, d in enumerate(_XYZ):
-            cols[f"cp_static_{d}"] = self.cp_static[:, i]
-        for j, lab in enumerate(self.node_labels):
-            for i, d in enumerate(_XYZ):
-                cols[f"{lab}_{d}"] = self.nodes[:, j, i]
-                cols[f"{lab}_static_{d}"] = self.nodes_static[:, j, i]
-        for k, v in self.series.items():
-            cols[k] = np.asarray(v)
-        return cols
-
-    def to_pandas(self):
-        """The histories as a :class:`pandas.DataFrame` indexed by time [s]."""
-        import pandas as pd
-
-        cols = self.columns()
-        t = cols.pop("time")
-        return pd.DataFrame(cols, index=pd.Index(t, name="time"))
-
-    def to_arrays(self, prefix=""):
-        """Flat dict of arrays for :func:`numpy.savez` (metadata as a JSON string)."""
-        arr = {f"{prefix}time": self.time, f"{prefix}x_T": self.x_T, f"{prefix}cp": self.cp,
-               f"{prefix}cp_static": self.cp_static, f"{prefix}nodes": self.nodes,
-               f"{prefix}nodes_static": self.nodes_static,
-               f"{prefix}node_labels": np.array(self.node_labels, dtype=str)}
-        for k, v in self.series.items():
-            arr[f"{prefix}series.{k}"] = np.asarray(v)
-        if self.states is not None:
-            arr[f"{prefix}states"] = self.states
-        arr[f"{prefix}meta"] = np.array(json.dumps({"case": self.case, "label": self.label, **self.meta}))
-        return arr
-
-    def save(self, path):
-        """Write to ``path`` (``.npz``, no pickle). Read back with :meth:`load`."""
-        p = Path(path)
-        if p.suffix != ".npz":
-            raise GantryError("results are saved as .npz", field="path", value=str(path), expected="a .npz file name")
-        from .result import save_arrays
-
-        save_arrays(p, self.to_arrays())
-        return p
-
-    @classmethod
-    def load(cls, path, prefix=""):
-        """Read a result written by :meth:`save` (or one run of :func:`save_results`)."""
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z[f"{prefix}meta"]))
-            series = {k[len(prefix) + 7:]: z[k] for k in z.files if k.startswith(f"{prefix}series.")}
-            states = z[f"{prefix}states"] if f"{prefix}states" in z.files else None
-            case, label = meta.pop("case"), meta.pop("label")
-            return cls(case=case, label=label, time=z[f"{prefix}time"], x_T=z[f"{prefix}x_T"],
-                       cp=z[f"{prefix}cp"], cp_static=z[f"{prefix}cp_static"],
-                       node_labels=tuple(str(s) for s in z[f"{prefix}node_labels"]), nodes=z[f"{prefix}nodes"],
-                       nodes_static=z[f"{prefix}nodes_static"], series=series, meta=meta, states=states)
+    names = ["x_T", "x_T_dot", "x_T_ddot"]
+    for lab in ("cp",) + tuple(str(n) for n in node_labels):
+        names += [f"{lab}_{d}" for d in _XYZ] + [f"{lab}_static_{d}" for d in _XYZ]
+    return tuple(names + ["element", "on_beam"])
 
 
 def save_results(path, results):
     """Save several results in one ``.npz`` (keys ``label/...``, read back with
-    ``SimResult.load(path, prefix="label/")``).
+    ``SimulationResult.load(path, prefix="label/")``).
 
     Parameters
     ----------
     path : str or Path
         Output file, ending in ``.npz``.
-    results : dict of str -> SimResult
+    results : dict of str -> SimulationResult
         The runs, by label.
 
     Returns
@@ -354,7 +268,11 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
 
     Returns
     -------
-    SimResult
+    SimulationResult
+        No crane states (``states`` holds the free-DOF displacements ``<node>_<dof>``
+        [m, rad] only with ``store_states``), no inputs (the load is prescribed), the
+        outputs of :func:`moving_load_output_names`; ``info`` holds ``case``
+        (``"II-force"`` / ``"II-mass"``), ``label`` and the run's settings.
 
     Raises
     ------
@@ -471,12 +389,18 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
         "initial": initial, "seconds": seconds, "cp_node": frame.node_labels[frame.cp_node],
         "exit_time": None if math.isinf(t_off) else t_off,
     }
-    return SimResult(case=f"II-{kind}", label=label or kind, time=t, x_T=x, cp=out[:, 0].copy(),
-                     cp_static=st[:, 0].copy(), node_labels=labels, nodes=out[:, 1:].copy(),
-                     nodes_static=st[:, 1:].copy(),
-                     series={"x_T_dot": xd, "x_T_ddot": xdd, "element": kel.astype(np.int32),
-                             "on_beam": on.astype(np.int8)}, meta=meta,
-                     states=run.states)
+    cols = [x, xd, xdd]
+    for j in range(k + 1):
+        cols += [out[:, j, i] for i in range(3)] + [st[:, j, i] for i in range(3)]
+    cols += [kel.astype(float), on.astype(float)]
+    info = {"simulator": "moving-load", "case": f"II-{kind}", "label": label or kind, "nodes": list(labels), **meta}
+    if store_states:
+        snames = tuple(f"{frame.node_labels[d // 6]}_{DOF_NAMES[d % 6]}" for d in model.free)
+        states = np.asarray(run.states).T
+    else:
+        snames, states = (), np.zeros((0, t.size))
+    return SimulationResult(t, states, np.array(cols), np.zeros((0, t.size)), snames,
+                            moving_load_output_names(labels), (), info)
 
 
 #: Fewest time steps per period of the frame's first mode [-]: a coarser step does not
@@ -679,7 +603,7 @@ def load_crane_scenario(path) -> CraneScenario:
 
 
 def run_crane_scenario(scn: CraneScenario, *, progress=None, dt=None, t_end=None, only=None):
-    """Run a case I / III scenario; returns ``{label: CraneRun}`` in file order.
+    """Run a case I / III scenario; returns ``{label: SimulationResult}`` in file order.
 
     Parameters
     ----------
@@ -928,7 +852,7 @@ def run_scenario(scenario, *, progress=None, dt=None, t_end=None, only=None):
 
     Returns
     -------
-    dict of str -> SimResult
+    dict of str -> SimulationResult
         In the file's order.
     """
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

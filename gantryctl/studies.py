@@ -189,7 +189,7 @@ class StudyTable(list):
     study : Study, optional
         The study the rows came from.
     runs : dict, optional
-        ``label -> CraneRun`` (when ``run_study(..., keep_runs=True)``).
+        ``label -> SimulationResult`` (when ``run_study(..., keep_runs=True)``).
     rigid_runs : dict, optional
         The rigid reference runs, by the label of the row they serve.
     """
@@ -310,7 +310,7 @@ def run_study(path_or_name, *, t_end=None, progress=None, workers=None, keep_run
         Processes to spread the runs over (``concurrent.futures``, spawn start method;
         each process builds its own CasADi models). Default: serial.
     keep_runs : bool
-        Attach the :class:`~gantryctl.coupled.CraneRun` histories to the table
+        Attach the :class:`~gantryctl.result.SimulationResult` histories to the table
         (``.runs``, ``.rigid_runs``).
 
     Returns

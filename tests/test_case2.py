@@ -19,7 +19,23 @@ from gantryctl.io import load_model
 from gantryctl.loads import (PRINTED_EQ14_PATTERN, ConstantVelocity, Sampled, TopBeam, Trapezoidal,
                              equivalent_nodal_forces, printed_moving_mass_blocks, weight_force)
 from gantryctl.newmark import MovingChunk, NewmarkConstants, NewmarkSolver
-from gantryctl.simulate import SimResult, load_scenario, run_scenario, simulate_moving_load
+from gantryctl.result import SimulationResult
+from gantryctl.simulate import load_scenario, run_scenario, simulate_moving_load
+
+
+def cp(r):
+    """c_p's displacement (nt, 3) [m] of a case-II result."""
+    return r.stack(["cp_x", "cp_y", "cp_z"])
+
+
+def cps(r):
+    """c_p's static displacement (nt, 3) [m]."""
+    return r.stack(["cp_static_x", "cp_static_y", "cp_static_z"])
+
+
+def nodes(r):
+    """The further nodes' displacements (nt, 3 n_nodes) [m]."""
+    return r.stack([f"{lab}_{d}" for lab in r.info["nodes"] for d in "xyz"])
 
 G = 9.81
 
@@ -54,7 +70,7 @@ def test_moving_force_matches_fryba_series_on_the_thesis_beam(beam):
     """Sec. 5.5.1 data (m = 10 kg -> P = 98.1 N, V = 0.75 m/s): midspan within 1 % of the peak."""
     r = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), force=weight_force(10.0, G), dt=1e-4)
     w = fryba_midspan(r.time, 0.75, beam, 10.0 * G)
-    err = np.abs(r.cp[:, 1] - w).max() / np.abs(w).max()
+    err = np.abs(cp(r)[:, 1] - w).max() / np.abs(w).max()
     assert err < 0.01  # observed 2.0e-4
     assert r.time[-1] == pytest.approx(1.0 / 0.75, abs=1e-4)
 
@@ -69,7 +85,7 @@ def test_time_step_convergence_is_second_order(beam):
     """
     runs = [simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), force=[0, -98.1, 0], dt=dt, t_end=1.2)
             for dt in (8e-4, 4e-4, 2e-4, 1e-4)]
-    common = [r.cp[:: 2**i, 1] for i, r in enumerate(runs)]
+    common = [cp(r)[:: 2**i, 1] for i, r in enumerate(runs)]
     n = min(c.size for c in common)
     d = [np.sqrt(np.mean((common[i][:n] - common[i + 1][:n]) ** 2)) for i in range(3)]
     rates = np.log2(np.array(d[:-1]) / np.array(d[1:]))
@@ -89,7 +105,7 @@ def test_mesh_convergence_against_fryba(beam):
         fr = builders.beam("b", 1.0, ne, mat, sec)
         r = simulate_moving_load(fr, ConstantVelocity(0.0, 7.0), force=[0, -98.1, 0], dt=1e-5)
         w = fryba_midspan(r.time, 7.0, fr, 98.1)
-        errs.append(np.sqrt(np.mean((r.cp[:, 1] - w) ** 2)) / np.abs(w).max())
+        errs.append(np.sqrt(np.mean((cp(r)[:, 1] - w) ** 2)) / np.abs(w).max())
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(rates >= 3.0), (errs, rates)
 
@@ -103,7 +119,7 @@ def test_moving_mass_tends_to_the_moving_force_linearly_in_m(beam):
     for m in (1e-2, 1e-3):
         a = simulate_moving_load(beam, tr, mass=m, dt=2e-4)
         b = simulate_moving_load(beam, tr, force=weight_force(m, G), dt=2e-4)
-        rel.append(np.abs(a.cp - b.cp).max() / np.abs(b.cp).max())
+        rel.append(np.abs(cp(a) - cp(b)).max() / np.abs(cp(b)).max())
     # observed 8.4e-3 and 8.9e-4: about 1.6 x the mass ratio m / (rho A L)
     assert rel[1] < 2e-3
     assert rel[0] / rel[1] == pytest.approx(10.0, rel=0.1)  # difference ~ m
@@ -142,10 +158,10 @@ def test_moving_mass_vs_moving_force_on_the_thesis_beam(beam):
     pm[beam.cp_node] += m
     f_loaded = modal_analysis(assemble(beam.replace(point_masses=pm)), 1).frequencies_hz[0]
     f1 = modal_analysis(assemble(beam), 1).frequencies_hz[0]
-    win = (rm.x_T > 0.4) & (rm.x_T < 0.6)
+    win = (rm["x_T"] > 0.4) & (rm["x_T"] < 0.6)
     t = rm.time[win]
-    cf, af, ff = _lsq_sine(t, (rf.cp[:, 1] - rf.cp_static[:, 1])[win], f1)
-    cm, am, fm = _lsq_sine(t, (rm.cp[:, 1] - rm.cp_static[:, 1])[win], f_loaded)
+    cf, af, ff = _lsq_sine(t, (cp(rf)[:, 1] - cps(rf)[:, 1])[win], f1)
+    cm, am, fm = _lsq_sine(t, (cp(rm)[:, 1] - cps(rm)[:, 1])[win], f_loaded)
     assert ff == pytest.approx(f1, rel=0.01)
     assert fm == pytest.approx(f_loaded, rel=0.02)  # observed 9.99 vs 9.96 Hz
     assert am / af == pytest.approx(math.sqrt(f_loaded / f1), rel=0.10)  # observed 0.56 vs 0.53
@@ -154,20 +170,20 @@ def test_moving_mass_vs_moving_force_on_the_thesis_beam(beam):
     static_mid = P * L**3 / (48 * mat.E * sec.Iz)
     offset = m * 0.75**2 * (P * L / (3 * mat.E * sec.Iz)) / P * static_mid
     assert -(cm - cf) == pytest.approx(offset, rel=0.2)  # observed 4.3e-6 vs 4.9e-6 m
-    dm, df_ = daf(rm.cp, rm.cp_static)[1], daf(rf.cp, rf.cp_static)[1]
+    dm, df_ = daf(cp(rm), cps(rm))[1], daf(cp(rf), cps(rf))[1]
     assert 1.0 < dm < df_  # observed 1.0061 < 1.0104
 
 
 def test_woodbury_equals_refactor_to_1e_10(beam, thesis):
     r1 = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-4, t_end=0.25)
     r2 = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-4, t_end=0.25, method="refactor")
-    assert np.abs(r1.cp - r2.cp).max() <= 1e-10 * np.abs(r2.cp).max()
+    assert np.abs(cp(r1) - cp(r2)).max() <= 1e-10 * np.abs(cp(r2)).max()
     # the thesis frame, accelerating mass, damping, extra output nodes
     tr = Trapezoidal(0.0, 1.5, 0.5, 1.0, 0.5)
     kw = dict(mass=1200.0, dt=0.005, t_end=2.5, damping=0.005, nodes=(thesis.frame.node_labels[0],))
     r1 = simulate_moving_load(thesis, tr, **kw)
     r2 = simulate_moving_load(thesis, tr, method="refactor", **kw)
-    for a, b in ((r1.cp, r2.cp), (r1.nodes, r2.nodes)):
+    for a, b in ((cp(r1), cp(r2)), (nodes(r1), nodes(r2))):
         assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
 
 
@@ -187,13 +203,13 @@ def test_moving_force_on_the_thesis_frame_equals_opensees(thesis):
     m = 1200.0
     P = np.array([-0.1 * m * G, -m * G, 0.05 * m * G])
     r = simulate_moving_load(fem, ConstantVelocity(0.0, 1.0), force=P, dt=0.005, damping=0.02)
-    k, f = equivalent_nodal_forces(top, r.x_T, P, r.time)
+    k, f = equivalent_nodal_forces(top, r["x_T"], P, r.time)
     F = np.zeros((r.time.size, fem.n_dofs))
     np.add.at(F, (np.arange(r.time.size)[:, None], fem.element_dofs[top.elements[k]]), f)
     acc0 = fem.expand(spla.splu(fem.Mff.tocsc()).solve(F[0, fem.free]))  # Eq. 61 (OpenSees starts at 0)
-    ref = osr.moving_force(fr, F, 0.005, rayleigh=(r.meta["rayleigh_alpha"], r.meta["rayleigh_beta"]),
+    ref = osr.moving_force(fr, F, 0.005, rayleigh=(r.info["rayleigh_alpha"], r.info["rayleigh_beta"]),
                            acc0=acc0, out_node=fr.cp_node)
-    rel = np.abs(r.cp - ref).max(axis=0) / np.abs(ref).max(axis=0)
+    rel = np.abs(cp(r) - ref).max(axis=0) / np.abs(ref).max(axis=0)
     assert np.all(rel < 1e-6), rel
 
 
@@ -224,10 +240,10 @@ def test_mass_study_amplitudes_grow_with_mass_frequency_is_the_loaded_frames(mas
     fr = thesis.frame
     peaks, freqs = [], []
     for lab, r in mass_study.items():
-        m = r.meta["mass"]
-        inc = r.cp[:, 0] - r.cp_static[:, 0]
+        m = r.info["mass"]
+        inc = cp(r)[:, 0] - cps(r)[:, 0]
         peaks.append(np.abs(inc).max())
-        f = dominant_frequencies(inc, r.meta["dt"], n=1)[0].frequency
+        f = dominant_frequencies(inc, r.info["dt"], n=1)[0].frequency
         pm = fr.point_masses.copy()
         pm[fr.cp_node] += m
         md = modal_analysis(assemble(fr.replace(point_masses=pm)), 8)
@@ -245,14 +261,14 @@ def test_axial_response_is_driven_in_the_acceleration_and_deceleration_phases(ma
     observed 1-3 %), and the peaks of both phases exceed the coasting phase's for every
     mass (Fig. 5.47)."""
     for lab, r in mass_study.items():
-        m, t = r.meta["mass"], r.time
-        inc = r.cp[:, 0] - r.cp_static[:, 0]
+        m, t = r.info["mass"], r.time
+        inc = cp(r)[:, 0] - cps(r)[:, 0]
         acc, coast, dec = (t >= 0) & (t < 1.0), (t >= 1.0) & (t < 6.0), (t >= 6.0) & (t < 7.0)
         assert np.abs(inc[acc]).max() > np.abs(inc[coast]).max(), lab
         assert np.abs(inc[dec]).max() > np.abs(inc[coast]).max(), lab
         # quasi-static axial response to the inertial force over the acceleration phase
         qs = simulate_moving_load(thesis, Trapezoidal(0.0, 1.0, 1.0, 5.0, 1.0), force=[-m * 1.0, 0.0, 0.0],
-                                  dt=r.meta["dt"], t_end=0.995).cp_static[:, 0]
+                                  dt=r.info["dt"], t_end=0.995)["cp_static_x"]
         assert inc[acc].mean() == pytest.approx(qs.mean(), rel=0.2), lab
 
 
@@ -263,12 +279,12 @@ def test_faster_profiles_give_larger_axial_amplitudes(velocity_study):
     ax, ve = [], []
     for lab in ("mass/V1", "mass/V2", "mass/V3"):
         r = velocity_study[lab]
-        ax.append(np.abs(r.cp[:, 0] - r.cp_static[:, 0]).max())
-        ve.append(np.abs(r.cp[:, 1]).max())
-        assert r.x_T[-1] == pytest.approx(6.0)
+        ax.append(np.abs(cp(r)[:, 0] - cps(r)[:, 0]).max())
+        ve.append(np.abs(cp(r)[:, 1]).max())
+        assert r["x_T"][-1] == pytest.approx(6.0)
     assert ax[0] < ax[1] < ax[2]
     assert abs(ve[2] / ve[0] - 1.0) < 0.25 * (ax[2] / ax[0] - 1.0)
-    v = [velocity_study[k].meta["trajectory"]["v_max"] for k in ("mass/V1", "mass/V2", "mass/V3")]
+    v = [velocity_study[k].info["trajectory"]["v_max"] for k in ("mass/V1", "mass/V2", "mass/V3")]
     assert v == pytest.approx([0.75, 1.0, 1.5])
 
 
@@ -285,7 +301,7 @@ def test_lateral_response_is_zero_for_the_symmetric_frame_but_not_with_the_print
     assert np.allclose(top.R, np.eye(3)), "top beam local axes are not the global ones"
     m, dt, tr, ns = 1200.0, 0.005, ConstantVelocity(0.0, 1.0), 600
     r = simulate_moving_load(thesis, tr, mass=m, dt=dt, t_end=ns * dt)
-    assert np.abs(r.cp[:, 2]).max() < 1e-12 * np.abs(r.cp[:, 1]).max()
+    assert np.abs(cp(r)[:, 2]).max() < 1e-12 * np.abs(cp(r)[:, 1]).max()
     s = NewmarkSolver(thesis.Mff, 0 * thesis.Mff, thesis.Kff, NewmarkConstants(dt),
                       thesis.free_index(thesis.element_dofs[top.elements]))
 
@@ -304,7 +320,7 @@ def test_lateral_response_is_zero_for_the_symmetric_frame_but_not_with_the_print
 
     out = printed(None)
     assert np.abs(out[:, 2]).max() > 1e-4 * np.abs(out[:, 1]).max()  # observed 5e-4 (4.3 um)
-    assert np.isinf(daf(out, r.cp_static)[2])
+    assert np.isinf(daf(out, cps(r))[2])
     fixed = dict(PRINTED_EQ14_PATTERN)
     del fixed[(5, 1)]
     fixed[(5, 3)] = (5, 3)
@@ -325,12 +341,12 @@ def test_daf_on_the_thesis_frame_at_1_m_per_s(thesis):
     for kw in (dict(force=weight_force(1200.0, G)), dict(mass=1200.0)):
         rest = simulate_moving_load(thesis, tr, dt=0.005, **kw)
         stat = simulate_moving_load(thesis, tr, dt=0.005, initial="static", **kw)
-        d_rest, d_stat = daf(rest.cp, rest.cp_static)[1], daf(stat.cp, stat.cp_static)[1]
+        d_rest, d_stat = daf(cp(rest), cps(rest))[1], daf(cp(stat), cps(stat))[1]
         assert 1.0 <= d_stat < 1.02, kw
         assert d_rest >= d_stat
-        inc_rest = np.abs(rest.cp[:, 1] - rest.cp_static[:, 1]).max()
-        inc_stat = np.abs(stat.cp[:, 1] - stat.cp_static[:, 1]).max()
-        assert inc_rest <= 2.2 * abs(rest.cp_static[0, 1]) + inc_stat, kw
+        inc_rest = np.abs(cp(rest)[:, 1] - cps(rest)[:, 1]).max()
+        inc_stat = np.abs(cp(stat)[:, 1] - cps(stat)[:, 1]).max()
+        assert inc_rest <= 2.2 * abs(cps(rest)[0, 1]) + inc_stat, kw
         s = summarize(rest)
         assert s["daf"]["x"] is not None and s["daf"]["x"] >= 1.0
 
@@ -341,13 +357,14 @@ def test_daf_on_the_thesis_frame_at_1_m_per_s(thesis):
 def test_result_pandas_and_npz_roundtrip(beam, tmp_path):
     r = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-3, nodes=("n3",), label="demo")
     df = r.to_pandas()
-    assert df.index.name == "time" and len(df) == r.n_times
+    assert df.index.name == "time" and len(df) == r.time.size
     for col in ("x_T", "cp_y", "cp_static_y", "n3_y", "n3_static_y", "x_T_dot", "element"):
         assert col in df.columns
     p = r.save(tmp_path / "r.npz")
-    back = SimResult.load(p)
-    assert back.label == "demo" and back.case == "II-mass" and back.node_labels == ("n3",)
-    assert np.array_equal(back.cp, r.cp) and back.meta["mass"] == 10.0
+    back = SimulationResult.load(p)
+    assert back.info["label"] == "demo" and back.info["case"] == "II-mass" and back.info["nodes"] == ["n3"]
+    assert "n3_y" in back.output_names and "n3_static_y" in back.output_names
+    assert np.array_equal(cp(back), cp(r)) and back.info["mass"] == 10.0
     with pytest.raises(GantryError, match="npz"):
         r.save(tmp_path / "r.pkl")
 
@@ -356,13 +373,13 @@ def test_static_initial_condition_and_sampled_trajectory(beam):
     t = np.linspace(0.0, 1.0, 21)
     tr = Sampled(t, 0.3 + 0.4 * t)
     r = simulate_moving_load(beam, tr, force=[0.0, -98.1, 0.0], dt=1e-3, t_end=1.0, initial="static")
-    assert r.cp[0] == pytest.approx(r.cp_static[0], abs=1e-15)
-    assert r.x_T[-1] == pytest.approx(0.7)
+    assert cp(r)[0] == pytest.approx(cps(r)[0], abs=1e-15)
+    assert r["x_T"][-1] == pytest.approx(0.7)
 
 
 def test_progress_bar_on_request(beam, capsys):
     r = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-3, progress=True, label="bar")
-    assert r.n_times == 1334
+    assert r.time.size == 1334
     assert "bar" in capsys.readouterr().err  # tqdm writes to stderr
 
 
@@ -382,7 +399,7 @@ def test_cli_simulate_json_and_out(tmp_path, capsys):
     mass = js["runs"][1]
     assert mass["daf"]["y"] == pytest.approx(1.006, abs=2e-3) and mass["daf"]["x"] is None
     assert mass["dominant_hz"]["y"] and mass["static_peak"]["y"] < 0
-    assert SimResult.load(out, prefix="mass/").case == "II-mass"
+    assert SimulationResult.load(out, prefix="mass/").info["case"] == "II-mass"
     assert main(["simulate", "no_such_scenario"]) == 2
     assert "not found" in capsys.readouterr().err
 
@@ -417,7 +434,7 @@ def test_trajectory_leaving_the_beam_says_where_and_when(beam):
     # past the exit the load is off and the beam's free vibration is recorded (issue 8: it
     # used to be an error); the result says when the load left
     r = simulate_moving_load(beam, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-3, t_end=2.0)
-    assert r.meta["exit_time"] == pytest.approx(1.334, abs=1e-9) and r.time[-1] == pytest.approx(2.0)
+    assert r.info["exit_time"] == pytest.approx(1.334, abs=1e-9) and r.time[-1] == pytest.approx(2.0)
     with pytest.raises(GantryError, match="t_end is needed"):
         simulate_moving_load(beam, Trapezoidal(0.0, 0.1, 1.0, 1.0, 1.0), mass=1.0, dt=1e-3)
 
@@ -476,11 +493,11 @@ def test_free_vibration_after_the_load_leaves_the_beam(beam):
     t1 = 1.0 / V
     r = simulate_moving_load(beam, ConstantVelocity(0.0, V), force=P, dt=1e-4, t_end=2 * t1)
     w = fryba_midspan_with_free_vibration(r.time, V, beam, 10.0 * G)
-    assert np.abs(r.cp[:, 1] - w).max() / np.abs(w).max() < 0.01
-    assert r.meta["exit_time"] == pytest.approx(t1, abs=2e-4)
-    on = r.series["on_beam"].astype(bool)
+    assert np.abs(cp(r)[:, 1] - w).max() / np.abs(w).max() < 0.01
+    assert r.info["exit_time"] == pytest.approx(t1, abs=2e-4)
+    on = r["on_beam"].astype(bool)
     assert on[r.time < t1 - 2e-4].all() and not on[r.time > t1 + 2e-4].any()
-    assert np.all(r.cp_static[~on] == 0.0)
+    assert np.all(cps(r)[~on] == 0.0)
     short = simulate_moving_load(beam, ConstantVelocity(0.0, V), force=P, dt=1e-4)
     n = short.time.size
-    np.testing.assert_array_equal(r.cp[:n - 1], short.cp[:n - 1])
+    np.testing.assert_array_equal(cp(r)[:n - 1], cp(short)[:n - 1])

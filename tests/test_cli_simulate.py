@@ -9,6 +9,7 @@ import pytest
 
 from gantryctl.errors import GantryError
 from gantryctl.io import shipped_models
+from gantryctl.result import SimulationResult
 from gantryctl.simulate import load_crane_scenario, load_msd_scenario, load_scenario, scenario_case
 
 
@@ -44,7 +45,11 @@ def test_case_one_from_the_cli_json(tmp_path):
     assert f["full"] < f["cable"] < f["rigid"] and f["frame"] < f["rigid"]
     assert runs["full"]["daf_cp_uy"] > 1.0 and runs["rigid"]["max_abs_cp_uy_m"] == 0.0
     data = np.load(out)
-    assert data["run3_crane"].shape == (1601, 8) and str(data["run0_label"]) == "rigid"
+    assert list(data["labels"]) == ["rigid", "cable", "frame", "full"]
+    full = SimulationResult.load(out, prefix="full/")
+    assert full.states.shape == (8, 1601) and full["cp_y"].shape == (1601,)
+    assert SimulationResult.load(out, prefix="rigid/").state_names == ("x_T", "theta", "phi", "x_T_dot",
+                                                                       "theta_dot", "phi_dot")
 
 
 def test_case_three_table_output():

@@ -173,8 +173,8 @@ def compute(args, progress):
     runs2 = {}
     for kind, kw in (("moving force", {"force": (0.0, -w, 0.0)}), ("moving mass", {"mass": crane.m_p})):
         r = simulate_moving_load(fem, traj, dt=dt2, t_end=L / speed - 1e-6, progress=False, **kw)
-        dy = float(np.abs(r.cp[:, 1]).max())
-        sy = float(np.abs(r.cp_static[:, 1]).max())
+        dy = float(np.abs(r["cp_y"]).max())
+        sy = float(np.abs(r["cp_static_y"]).max())
         case2[kind] = {"peak_cp_y_mm": _r(1e3 * dy), "static_cp_y_mm": _r(1e3 * sy), "daf": _r(dy / sy)}
         runs2[kind] = r
     data["case2"] = {"mass_kg": _r(crane.m_p), "speed_m_s": _r(speed), "dt_s": dt2, "runs": case2}

@@ -7,7 +7,6 @@ The file's ``[scenario] case`` picks the load case.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -85,9 +84,9 @@ def _slack_truncated(run, crane):
            "elastic-cable model no longer holds after it")
     n = max(i, 1)
     info = dict(run.info, truncated=True, message=msg, slack_time=float(run.time[i]))
-    return dataclasses.replace(run, time=run.time[:n], crane=run.crane[:n], x_ddot=run.x_ddot[:n],
-                               drive=run.drive[:n], frame=run.frame[:n], contact_force=run.contact_force[:n],
-                               iterations=run.iterations[:n], info=info)
+    if "iterations" in info:
+        info["iterations"] = info["iterations"][:n]
+    return run.head(n, info)
 
 
 def _provenance(source, frame_model, args, **extra):
@@ -122,19 +121,11 @@ def _run_crane(args):
         spec = next(s_ for s_ in scn.specs if s_.label == lab)
         summaries.append({"label": lab, **crane_summary(r, rigid=ref, frame=spec.frame),
                           "truncated": bool(r.info.get("truncated")), "t_end_s": float(r.time[-1])})
-    if args.out:
-        arrays = {}
-        for i, (lab, r) in enumerate(runs.items()):
-            arrays[f"run{i}_label"] = np.array(lab)
-            arrays[f"run{i}_time"] = r.time
-            arrays[f"run{i}_crane"] = r.crane
-            arrays[f"run{i}_frame"] = r.frame
-            arrays[f"run{i}_contact_force"] = r.contact_force
-        arrays["crane_names"] = np.array(runs[next(iter(runs))].CRANE_NAMES)
-        arrays["frame_names"] = np.array(runs[next(iter(runs))].frame_names)
-        arrays["info"] = _provenance(scn.source, scn.frame_model, args,
-                                     runs={lab: {k: v for k, v in r.info.items() if k != "energy"}
-                                           for lab, r in runs.items()})
+    if args.out:  # save_results' layout (labels, <label>/...: SimulationResult.load(out, prefix=...))
+        arrays = {"labels": np.array(list(runs), dtype=str)}
+        for lab, r in runs.items():
+            arrays.update(r.to_arrays(prefix=f"{lab}/"))
+        arrays["info"] = _provenance(scn.source, scn.frame_model, args)
         save_arrays(args.out, arrays)
     if args.plot:
         from ..report import save_crane_figure

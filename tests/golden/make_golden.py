@@ -97,41 +97,57 @@ def evaluate(c: Case, params=None):
 _CRANE_NAMES = ("x_T", "theta", "phi", "delta", "x_T_dot", "theta_dot", "phi_dot", "delta_dot")
 
 
-def crane_run_signals(run, prefix=""):
-    """A coupled / rigid crane run (today's ``CraneRun``) as flat signals."""
+def _frame_outputs(res):
+    """The frame outputs of a crane result: the outputs after ``f_drive`` up to the contact
+    force (``cp_x, cp_y, cp_z``, ``<node>_x ...``, the MSD's ``y``)."""
+    on = list(res.output_names)
+    i0 = on.index("f_drive") + 1
+    i1 = next((i for i, n in enumerate(on) if n in ("contact_fx", "energy")), len(on))
+    return on[i0:i1]
+
+
+def crane_run_signals(run, prefix="", nodes=()):
+    """A coupled / rigid crane run (a ``SimulationResult``) as flat signals (the names of
+    the retired ``CraneRun``: a state the model leaves out, e.g. ``delta`` of a rigid cable,
+    reads zero; a rigid frame's node displacements and contact force read zero)."""
+    nt = run.time.size
+    zero = np.zeros(nt)
     s = {f"{prefix}time": run.time}
-    for i, nm in enumerate(_CRANE_NAMES):
-        s[f"{prefix}{nm}"] = run.crane[:, i]
-    s[f"{prefix}x_ddot"] = run.x_ddot
-    s[f"{prefix}drive"] = run.drive
-    # frame outputs "<node>.ux/uy/uz" -> one signal "frame.<node>" of shape (nt, 3); others
+    for nm in _CRANE_NAMES:
+        s[f"{prefix}{nm}"] = run[nm] if nm in run.state_names else zero
+    s[f"{prefix}x_ddot"] = run["x_T_ddot"]
+    s[f"{prefix}drive"] = run["f_drive"]
+    # frame outputs "<node>_x/_y/_z" -> one signal "frame.<node>" of shape (nt, 3); others
     # (the MSD's "y") -> "frame.<name>"
-    names = list(run.frame_names)
+    names = _frame_outputs(run)
     done = set()
-    for i, nm in enumerate(names):
-        node, _, d = nm.rpartition(".")
-        if node and d in ("ux", "uy", "uz"):
+    for nm in names:
+        node, _, d = nm.rpartition("_")
+        if node and d in ("x", "y", "z") and all(f"{node}_{a}" in names for a in "xyz"):
             if node not in done:
                 done.add(node)
-                cols = [names.index(f"{node}.{a}") for a in ("ux", "uy", "uz")]
-                s[f"{prefix}frame.{node}"] = run.frame[:, cols]
+                s[f"{prefix}frame.{node}"] = np.column_stack([run[f"{node}_{a}"] for a in "xyz"])
         else:
-            s[f"{prefix}frame.{nm}"] = run.frame[:, i]
-    s[f"{prefix}contact_force"] = run.contact_force
+            s[f"{prefix}frame.{nm}"] = run[nm]
+    for node in ("cp",) + tuple(nodes):
+        s.setdefault(f"{prefix}frame.{node}", np.zeros((nt, 3)))
+    s[f"{prefix}contact_force"] = (np.column_stack([run[f"contact_f{a}"] for a in "xyz"])
+                                   if "contact_fx" in run.output_names else np.zeros((nt, 3)))
     if "static_cp" in run.info:
         s[f"{prefix}static_cp"] = np.asarray(run.info["static_cp"], dtype=float)
     return s
 
 
 def sim_result_signals(res, prefix=""):
-    """A case-II moving-load result (today's ``SimResult``) as flat signals."""
-    s = {f"{prefix}time": res.time, f"{prefix}x_T": res.x_T, f"{prefix}cp": res.cp,
-         f"{prefix}cp_static": res.cp_static}
-    for j, lab in enumerate(res.node_labels):
-        s[f"{prefix}node.{lab}"] = res.nodes[:, j, :]
-        s[f"{prefix}node_static.{lab}"] = res.nodes_static[:, j, :]
-    for k, v in res.series.items():
-        s[f"{prefix}{k}"] = np.asarray(v, dtype=float)
+    """A case-II moving-load result (a ``SimulationResult``) as flat signals."""
+    xyz = lambda lab: np.column_stack([res[f"{lab}_{a}"] for a in "xyz"])  # noqa: E731
+    s = {f"{prefix}time": res.time, f"{prefix}x_T": res["x_T"], f"{prefix}cp": xyz("cp"),
+         f"{prefix}cp_static": xyz("cp_static")}
+    for lab in res.info.get("nodes", ()):
+        s[f"{prefix}node.{lab}"] = xyz(lab)
+        s[f"{prefix}node_static.{lab}"] = xyz(f"{lab}_static")
+    for k in ("x_T_dot", "x_T_ddot", "element", "on_beam"):
+        s[f"{prefix}{k}"] = res[k]
     return s
 
 
@@ -145,9 +161,9 @@ def mode_signs(shapes):
 
 
 def plant_result_signals(plant, res, prefix=""):
-    """A reduced-plant run (today's ``PlantResult``) as flat signals."""
-    s = {f"{prefix}time": res.time, f"{prefix}inputs": res.inputs}
-    X = res.states
+    """A reduced-plant run (a ``SimulationResult`` of ``ReducedPlant.simulate``) as flat signals."""
+    s = {f"{prefix}time": res.time, f"{prefix}inputs": res.inputs.T}
+    X = res.states.T
     names = list(res.state_names)
     for nm in plant.crane_names:
         s[f"{prefix}{nm}"] = X[:, names.index(nm)]
@@ -161,7 +177,7 @@ def plant_result_signals(plant, res, prefix=""):
     for sig, grp in (("out.cp", ("cp_x", "cp_y", "cp_z")), ("out.trolley", ("u_T", "v_T", "w_T")),
                      ("out.payload", ("x_p", "y_p", "z_p"))):
         if all(g in on for g in grp):
-            s[prefix + sig] = res.outputs[:, [on.index(g) for g in grp]]
+            s[prefix + sig] = res.outputs.T[:, [on.index(g) for g in grp]]
     return s
 
 
@@ -185,8 +201,9 @@ def _crane_scenario(scenario, t_end, dt=None):
         scn = dataclasses.replace(scn, specs=specs)
     runs = run_crane_scenario(scn, t_end=t_end, dt=dt, progress=False)
     out = {}
+    specs = {s_.label: s_ for s_ in scn.specs}
     for lab, run in runs.items():
-        out.update(crane_run_signals(run, prefix=f"{lab}/"))
+        out.update(crane_run_signals(run, prefix=f"{lab}/", nodes=specs[lab].kwargs.get("nodes", ())))
     return out
 
 
@@ -292,7 +309,8 @@ case("moving_mass_ss_beam_damped", every=10, load="mass", mass=20.0, v=1.5, t_en
 # 4. full-FE coupled and rigid runs, direct call of run_crane
 # ----------------------------------------------------------------------------------------
 def _run_crane(flexibility, coupling, force, t1, x0, theta0_deg, phi0_deg, t_end, dt, damping):
-    from gantryctl.cases import BangBang, run_crane
+    from gantryctl.cases import run_crane
+    from gantryctl.drives import BangBang
     from gantryctl.io import load_model
     from gantryctl.linearize import load_crane_params
 
