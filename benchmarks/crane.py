@@ -87,8 +87,8 @@ def crane_case3(settings):
     fns = {key: make(*key) for key in keys}
     fns.update({(c, "native"): make_native(c) for c in ("corrected", "thesis")})
     times = paired_many(fns, ops, reps)
-    labels = {"full": "case III full FE, {c} (legacy NumPy loop, dense inverse)",
-              "rigid": "case III rigid frame (CasADi RK4)",
+    labels = {"full": "case III full FE, {c} (run_crane: FECrane, native banded loop)",
+              "rigid": "case III rigid frame (run_crane: RigidCrane, native RK4)",
               "native": "case III full FE, {c} (native step loop, banded Cholesky)"}
     for (coupling, flex), pt in times.items():
         r = runs[(coupling, flex)]
@@ -209,7 +209,7 @@ def reduced_vs_scipy_compiled(settings):
         for dt in dts:
             U = inputs(dt)
             plant.simulate(x0, U[:, :10], dt=dt, method=method)  # compile (cached on disk)
-            X = plant.simulate(x0, U, dt=dt, method=method).states[::int(round(grid / dt))]
+            X = plant.simulate(x0, U, dt=dt, method=method).states.T[::int(round(grid / dt))]
             err = max(_errors(plant, X, ref))
             t = median_time(lambda: plant.simulate(x0, U, dt=dt, method=method), settings.repeats)
             ok = [s for s in scipy if s[0] <= err]

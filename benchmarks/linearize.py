@@ -140,8 +140,8 @@ def bench_case3(settings: Settings):
         # round-off floor: the compiled vs the interpreted plant (another operation order)
         dt_f = 0.0025
         Uf = inputs(dt_f)
-        Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True).states[::int(round(grid / dt_f))]
-        Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=False).states[::int(round(grid / dt_f))]
+        Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True).states.T[::int(round(grid / dt_f))]
+        Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=False).states.T[::int(round(grid / dt_f))]
         floor = _errors(plant, Xa, Xb)
         target = (max(e_base[0], floor[0]), max(e_base[1], floor[1]))
         for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
@@ -152,7 +152,7 @@ def bench_case3(settings: Settings):
             chosen, tried, how = None, [], "the baseline's error or the round-off floor"
             for dt in dts:
                 U = inputs(dt)
-                X = plant.simulate(x0, U, dt=dt, method=method, jit=True).states
+                X = plant.simulate(x0, U, dt=dt, method=method, jit=True).states.T
                 e = _errors(plant, X[::int(round(grid / dt))], ref)
                 tried.append((dt, U, e))
                 if e[0] <= target[0] and e[1] <= target[1]:

@@ -147,10 +147,11 @@ def vs_opensees(repeats=5, steps=STEPS, refine=1, os_repeats=2):
         ref = theirs()  # warm-up of both sides, and the c_p history to compare with
         pt = paired_times(ours, theirs, max(1, os_repeats), warmup=0)
         note = (f"min {min(pt.a):.3f} s vs {min(pt.b):.2f} s; ratio min {pt.speedup_min:.1f}x over {len(pt.ratios)} "
-                f"pairs; solver {ours().meta['solver']}")
+                f"pairs; solver {ours().info['solver']}")
         if extra is None:
             r = ours()
-            note += f"; max |c_p diff| / peak = {np.abs(r.cp - ref).max() / np.abs(ref).max():.1e}"
+            cp = r.stack(["cp_x", "cp_y", "cp_z"])
+            note += f"; max |c_p diff| / peak = {np.abs(cp - ref).max() / np.abs(ref).max():.1e}"
         else:
             note += f"; {extra}"
         rows.append({"name": f"{label} x{refine}", "dofs": fem.n_free, "steps": steps, "seconds": pt[0],

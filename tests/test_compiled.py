@@ -37,7 +37,7 @@ SIM = textwrap.dedent("""
     op = static_equilibrium(plant, 0.5 * plant.basis.length)
     U = np.zeros((3, 20))
     U[0] = op.u[0] + 100.0
-    X = plant.simulate(op.x, U, dt=0.005, jit=True).states
+    X = plant.simulate(op.x, U, dt=0.005, jit=True).states.T
     print("ok", float(r["theta"][-1]), float(X[-1, 1]))
 """)
 

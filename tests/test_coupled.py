@@ -170,7 +170,7 @@ def test_energy_balance_undamped_unforced(fem):
     for c in ("thesis", "corrected", "iterated"):
         sim = CoupledSimulator(fem.Mff, 0 * fem.Mff, fem.Kff, TopBeamSupport(fem), THESIS_CRANE, 0.005,
                                trolley="acceleration", coupling=c)
-        E = sim.run(xc0, 20.0, lambda t: (0, 0, 0), energy=True).info["energy"]
+        E = sim.run(xc0, 20.0, lambda t: (0, 0, 0), energy=True)["energy"]
         drift[c] = np.abs(E - E[0]).max() / e_swing
     # observed at dt = 5 ms over 20 s: thesis 1.9e-3, corrected 1.1e-6, iterated 2.4e-8
     assert drift["thesis"] > 1e-3
@@ -186,7 +186,7 @@ def test_rigid_model_energy_conserved_over_100_s():
     cm = build_crane_model(None, rigid_cable=True)
     p = cm.pack_params(CraneParams(50.0, 200.0, 1.0, math.inf))
     n = len(cm.crane_names)
-    X = r.crane[:, [0, 1, 2, 4, 5, 6]]
+    X = r.states.T  # x_T, theta, phi and their rates (a rigid cable has no delta)
     T, V = cm.energy.map(X.shape[0])(X[:, :n].T, X[:, n:].T, np.repeat(p[:, None], X.shape[0], axis=1))
     E = np.asarray(T).ravel() + np.asarray(V).ravel()
     e_swing = E[0] - (-200.0 * G * 1.0)  # above the hanging rest state
@@ -290,8 +290,8 @@ def test_bad_input_is_reported_with_field_and_limit(fem):
     # what it computed, marked truncated with the time (issue 8)
     for flex in ("full", "rigid"):
         run = run_crane(fem, THESIS_CRANE, drive=BangBang(2000.0, 10.0), x0=6.0, t_end=8.0, flexibility=flex)
-        assert run.info["truncated"] and "left the top beam at t = " in run.info["message"]
-        assert run.time[-1] < 8.0 and run["x_T"][-1] <= 12.0 + 1e-9 and run.crane.shape[0] == run.time.size
+        assert run.info["truncated"] and "top beam" in run.info["message"] and "at t = " in run.info["message"]
+        assert run.time[-1] < 8.0 and run["x_T"][-1] <= 12.0 + 1e-9 and run.states.shape[1] == run.time.size
 
 
 @pytest.mark.parametrize("flexibility", ["rigid", "cable"])
@@ -303,7 +303,7 @@ def test_bang_bang_moves_the_centre_of_mass_exactly_the_design_distance(flexibil
     d, T = 6.0, 13.0
     drive = BangBang.for_distance(d, THESIS_CRANE.m_T + THESIS_CRANE.m_p, T)
     r = run_crane(fr, THESIS_CRANE, drive=drive, x0=2.0, t_end=16.0, dt=0.005, flexibility=flexibility)
-    rho = THESIS_CRANE.l_p + r["delta"]
+    rho = THESIS_CRANE.l_p + (r["delta"] if "delta" in r else 0.0)  # a rigid cable has no delta
     xp = r["x_T"] + rho * np.sin(r["theta"]) * np.cos(r["phi"])
     mt, mp = THESIS_CRANE.m_T, THESIS_CRANE.m_p
     xcm = (mt * r["x_T"] + mp * xp) / (mt + mp)
@@ -364,7 +364,7 @@ def test_top_beam_refinement_converges_and_exercises_the_sparse_path():
     r1 = run_crane(thesis_frame(1), THESIS_CRANE, drive=drive, x0=1.0, t_end=15.0)
     r16 = run_crane(thesis_frame(16), THESIS_CRANE, drive=drive, x0=1.0, t_end=15.0)
     assert r16.info["n_free"] > 600  # the sparse branch of MovingNewmark
-    uy1, uy16 = np.abs(r1["cp.uy"]).max(), np.abs(r16["cp.uy"]).max()
+    uy1, uy16 = np.abs(r1["cp_y"]).max(), np.abs(r16["cp_y"]).max()
     assert uy16 == pytest.approx(uy1, rel=1e-4)  # observed 3e-6
     assert r16["x_T"][-1] == pytest.approx(r1["x_T"][-1], abs=1e-3)
     assert np.abs(r16["theta"] - r1["theta"]).max() < 1e-3 * np.abs(r1["theta"]).max() + 1e-6

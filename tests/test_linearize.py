@@ -285,7 +285,7 @@ def test_linear_vs_nonlinear_small_signal_error_scales_with_amplitude_squared(fr
         du[:250] = A
         U = np.zeros((3, N))
         U[0] = op.u[0] + du
-        y_nl = pl.simulate(op.x, U, dt=dt).outputs - pl.outputs_of(op.x)
+        y_nl = pl.simulate(op.x, U, dt=dt).outputs.T - pl.outputs_of(op.x)
         X = np.zeros((N + 1, pl.n_x))
         for k in range(N):
             X[k + 1] = Phi @ X[k] + Gam * du[k]
@@ -327,7 +327,7 @@ def test_bode_matches_fft_of_the_nonlinear_simulation_near_resonances(frame, ch6
         xs += np.real(amp * np.exp(1j * pk) * np.linalg.solve(2j * np.pi * kk / T0 * np.eye(pl.n_x) - A, B[:, 0]))
     U = np.zeros((3, 2 * n1))
     U[0] = op.u[0] + np.tile(f, 2)
-    Y = pl.simulate(op.x + xs, U, dt=dt).outputs[n1:-1] - pl.outputs_of(op.x)
+    Y = pl.simulate(op.x + xs, U, dt=dt).outputs.T[n1:-1] - pl.outputs_of(op.x)
     Yf, Uf = np.fft.rfft(Y, axis=0)[k], np.fft.rfft(f)[k]
     fb = k / T0
     zoh = np.exp(-1j * np.pi * fb * dt) * np.sinc(fb * dt)

@@ -93,7 +93,7 @@ def test_the_same_inputs_give_bit_identical_case2_results():
     fem = load_model("ss_beam")
     a, b = (simulate_moving_load(fem, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-4, progress=False)
             for _ in range(2))
-    assert a.cp.tobytes() == b.cp.tobytes() and a.x_T.tobytes() == b.x_T.tobytes()
+    assert a.outputs.tobytes() == b.outputs.tobytes() and a.output_names == b.output_names
 
 
 def test_results_carry_version_parameters_and_hash(tmp_path):

@@ -74,10 +74,10 @@ def test_native_loop_equals_the_numpy_loop(fe, coupling):
     assert r_nat["x_T"][-1] > 3.0  # several elements of 1.2 m crossed
     for name in ("x_T", "theta", "phi", "delta", "theta_dot"):
         assert _rel(r_nat[name], r_ref[name]) < 1e-9, name
-    assert _rel(r_nat.frame, r_ref.frame) < 1e-9
-    assert _rel(r_nat.contact_force, r_ref.contact_force) < 1e-9
-    assert _rel(r_nat.x_ddot, r_ref.x_ddot) < 1e-8
-    assert np.all(r_nat.iterations == r_ref.iterations)
+    frame = [n for n in r_nat.output_names if n not in r_nat.state_names]  # x_T_ddot, f_drive, nodes, contact
+    for name in frame:
+        assert _rel(r_nat[name], r_ref[name]) < (1e-8 if name == "x_T_ddot" else 1e-9), name
+    assert r_nat.info["iterations"] == r_ref.info["iterations"]
 
 
 def test_native_loop_without_element_blocks_on_a_refined_mesh(monkeypatch):

@@ -226,8 +226,8 @@ def test_case2_runs_are_finite_or_refused(ss_fem, x0, v, mass, dt, kind, t_acc):
         r = simulate_moving_load(ss_fem, tr, dt=dt, t_end=t_end, progress=False, **kw)
     except GantryError:
         return
-    _finite(r.cp, r.cp_static, r.x_T)
-    assert np.all((r.x_T >= -1e-9) & (r.x_T <= 1.0 + 1e-9))
+    _finite(r.stack(["cp_x", "cp_y", "cp_z"]), r.stack(["cp_static_x", "cp_static_y", "cp_static_z"]), r["x_T"])
+    assert np.all((r["x_T"] >= -1e-9) & (r["x_T"] <= 1.0 + 1e-9))
 
 
 @pytest.fixture(scope="module")

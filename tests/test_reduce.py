@@ -21,7 +21,8 @@ from gantryctl.errors import GantryError
 from gantryctl.fe.assemble import assemble, static_solve
 from gantryctl.fe.element import shape_functions
 from gantryctl.io import load_model
-from gantryctl.reduce import ModalBasis, PlantResult, ReducedPlant, modal_basis, reference_rhs
+from gantryctl.reduce import ModalBasis, ReducedPlant, modal_basis, reference_rhs
+from gantryctl.result import SimulationResult
 
 CRANE = CraneParams(m_T=50.0, m_p=200.0, l_p=1.0, k=2.5e5, c_theta=1.5, c_phi=2.0, c_delta=30.0)
 
@@ -177,17 +178,18 @@ def test_simulate_matches_stepwise_rk4_and_dop853_is_eighth_order(basis5, tmp_pa
         k3 = pl.xdot(xk + dt / 2 * k2, u3[:, k])
         k4 = pl.xdot(xk + dt * k3, u3[:, k])
         xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(res.states[-1], xk, rtol=0, atol=1e-12)
-    assert res.states.shape == (N + 1, pl.n_x) and res.outputs.shape == (N + 1, 5)
+    assert isinstance(res, SimulationResult)
+    np.testing.assert_allclose(res.states[:, -1], xk, rtol=0, atol=1e-12)
+    assert res.states.shape == (pl.n_x, N + 1) and res.outputs.shape == (5, N + 1)
     # outputs: c_p vertical is the mode shapes there; v_T the field under the trolley
     cp = pl.basis.node_translations(pl.basis.frame.cp_node)[1]
-    np.testing.assert_allclose(res.output("cp_y"), res.states[:, pl.n_c:pl.n_q] @ cp, rtol=0, atol=1e-15)
-    vT = [pl.basis.shapes_at(x[0])[1] @ x[pl.n_c:pl.n_q] for x in res.states]
-    np.testing.assert_allclose(res.output("v_T"), vT, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(res["cp_y"], res.states[pl.n_c:pl.n_q].T @ cp, rtol=0, atol=1e-15)
+    vT = [pl.basis.shapes_at(x[0])[1] @ x[pl.n_c:pl.n_q] for x in res.states.T]
+    np.testing.assert_allclose(res["v_T"], vT, rtol=0, atol=1e-15)
     # fixed-step DOP853: order 8 on a smooth stretch (no element boundary crossed)
-    ref = pl.simulate(x0, np.repeat(U[:, :1], 10, axis=1), dt=0.02, substeps=8, method="dop853").states[-1]
+    ref = pl.simulate(x0, np.repeat(U[:, :1], 10, axis=1), dt=0.02, substeps=8, method="dop853").states[:, -1]
     errs = [np.max(np.abs(pl.simulate(x0, np.repeat(U[:, :1], 10, axis=1), dt=0.02, substeps=m,
-                                      method="dop853").states[-1] - ref)) for m in (1, 2)]
+                                      method="dop853").states[:, -1] - ref)) for m in (1, 2)]
     assert 2**6.5 < errs[0] / errs[1] < 2**9.5
     df = res.to_pandas()
     assert list(df.columns[:5]) == ["x_T", "theta", "cp_y", "v_T", "y_p"] and df.index.name == "time"
@@ -208,7 +210,7 @@ def test_fixed_step_keeps_its_order_across_element_nodes(basis5, trolley):
     x0[1], x0[pl.n_q] = 0.1, 1.0
 
     def run(dt, sub=1):
-        return pl.simulate(x0, np.zeros((3, int(round(1.6 / dt)))), dt=dt, substeps=sub, method="dop853").states[-1]
+        return pl.simulate(x0, np.zeros((3, int(round(1.6 / dt)))), dt=dt, substeps=sub, method="dop853").states[:, -1]
 
     ref = run(0.01, 16)
     assert ref[0] > 4.85  # both nodes crossed
@@ -267,10 +269,10 @@ def test_reduced_plant_converges_to_the_full_fe_coupled_simulation_case_I_and_II
             op = static_equilibrium(pl, s)
             x0 = op.x.copy()
             x0[1] = x0[2] = math.radians(5.0)
-            Y = pl.simulate(x0, U + op.u[:, None], dt=dt).outputs
+            Y = pl.simulate(x0, U + op.u[:, None], dt=dt).outputs.T
             if n == 8 and k == 0:
                 sim = CoupledSimulator(fe.Mff, a * fe.Mff + bb * fe.Kff, fe.Kff, TopBeamSupport(fe), cr, dt / 2,
-                                       trolley=tr, coupling="corrected", output_dofs=[cp], output_names=["cp.uy"],
+                                       trolley=tr, coupling="corrected", output_dofs=[cp], output_names=["cp_y"],
                                        compile=False)
                 xr = np.zeros(8)
                 xr[0], xr[3] = s, cr.m_p * cr.g / cr.k
@@ -283,7 +285,7 @@ def test_reduced_plant_converges_to_the_full_fe_coupled_simulation_case_I_and_II
                     return (u_fx + bang, 0.0, 0.0)
 
                 run = sim.run(xc0, T, inputs, q0=sim.static_state(s, xr), progress=False)
-                ref = np.column_stack([run["theta"][::2], run["phi"][::2], run["cp.uy"][::2]])
+                ref = np.column_stack([run["theta"][::2], run["phi"][::2], run["cp_y"][::2]])
             err[(n, k)] = np.max(np.abs(Y - ref), axis=0) / np.max(np.abs(ref), axis=0)
         assert np.all(err[(32, 0)] < err[(8, 0)])
         assert np.all(err[(32, 0)] < 0.01), (case, err)
@@ -335,4 +337,4 @@ def test_bad_inputs_raise_naming_the_field(fe, basis5):
     with pytest.raises(GantryError) as e:
         pl.simulate(x0, np.zeros((2, 3)), dt=0.01)
     assert e.value.field == "u"
-    assert isinstance(basis5, ModalBasis) and PlantResult.__doc__
+    assert isinstance(basis5, ModalBasis)

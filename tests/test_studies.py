@@ -187,7 +187,7 @@ def test_case1_structural_damping_does_not_move_the_swing():
     # what damping does damp: the frame's own vibration (> 5 Hz) at c_p, late in the run
     hf = []
     for r in t.runs.values():
-        y = r["cp.uy"][r.time >= 5.0]
+        y = r["cp_y"][r.time >= 5.0]
         spec = np.abs(np.fft.rfft((y - y.mean()) * np.hanning(y.size)))
         fq = np.fft.rfftfreq(y.size, r.time[1] - r.time[0])
         hf.append(spec[(fq > 5.0) & (fq < 12.0)].max())
