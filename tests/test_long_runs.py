@@ -120,8 +120,8 @@ def test_cli_result_files_carry_provenance_and_repeat_bit_identically(tmp_path, 
         assert sorted(z0.files) == sorted(z1.files)
         info = json.loads(str(z0["info"]))
         for k in z0.files:
-            if k == "info" or k.endswith("meta"):
-                continue  # wall-clock seconds in case II metadata
+            if k.endswith("info"):
+                continue  # wall-clock seconds in the case II runs' info (and the provenance)
             assert z0[k].tobytes() == z1[k].tobytes(), k
     assert info["gantryctl"] == __version__ and info["t_end_override"] == 0.2
     assert info["scenario_hash"] == file_hash(models_dir() / f"{scenario}.toml")

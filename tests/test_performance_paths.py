@@ -103,7 +103,8 @@ def test_native_loop_without_element_blocks_on_a_refined_mesh(monkeypatch):
     assert got["x_T"][-1] > 1.5  # two nodes of the 0.3 m elements crossed
     for name in ("x_T", "theta", "delta"):
         assert _rel(got[name], ref[name]) < 1e-8, name
-    assert _rel(got.frame, ref.frame) < 1e-8
+    dofs = [n for n in got.output_names if n.startswith("dof")]  # the frame outputs (output_dofs)
+    assert dofs and _rel(got.stack(dofs), ref.stack(dofs)) < 1e-8
 
 
 def test_native_run_reports_the_beam_end_and_blow_up_like_the_numpy_loop(fe):
