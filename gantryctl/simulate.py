@@ -588,7 +588,7 @@ def load_crane_scenario(path) -> CraneScenario:
     -------
     CraneScenario
     """
-    from .cases import parse_crane_scenario
+    from .crane_scenarios import parse_crane_scenario
 
     data, p = _read_toml(path)
     try:

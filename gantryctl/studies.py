@@ -41,7 +41,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .cases import crane_summary, parse_crane_scenario, run_crane, static_cp_path
+from .cases import crane_summary, run_crane, static_cp_path
+from .crane_scenarios import parse_crane_scenario
 from .coupled import TopBeamSupport
 from .errors import GantryError, SimulationError
 from .fe.assemble import FEModel, assemble

@@ -18,7 +18,7 @@ LAYERS = {
     2: ["fe.assemble", "fe.builders", "drives", "analysis"],
     3: ["loads", "eom", "newmark", "opensees", "guards"],
     4: ["io", "coupled", "reduce"],
-    5: ["linearize"],
+    5: ["linearize", "crane_scenarios"],
     6: ["simulators", "cases", "simulate", "studies"],
     7: ["controllers", "controllers.base", "controllers.shaping", "controllers.pid", "controllers.fuzzy",
         "controllers.lqr", "controllers.mpc", "controllers.optimal", "controllers.codegen"],

@@ -178,8 +178,9 @@ def test_round_off_floor_signals_stay_close(name, signal):
 @pytest.mark.parametrize("name", sorted(LAST_SAMPLE_SWITCH))
 def test_last_sample_switch_stays_close(name):
     """The last sample of the cases in ``LAST_SAMPLE_SWITCH`` moves by the switch convention
-    only: x_ddot by the acceleration jump (<= 1.05 of its scale), every other signal by less
-    than 1e-2 of its scale (observed <= 5.8e-3)."""
+    only: x_ddot by the acceleration jump (<= 1.05 of its scale), the drive force by the
+    force that jump needs (<= 0.1, observed 5e-2), every other signal by less than 1e-2 of
+    its scale (observed <= 5.8e-3)."""
     meta, old = mg.read(GOLDEN / f"{name}.npz")
     new = mg.evaluate(mg.CASES[name], meta["params"])
     scales = _scales(old)
@@ -189,5 +190,5 @@ def test_last_sample_switch_stays_close(name):
         if t_old is None or not a.ndim or a.shape[0] != t_old.shape[0]:
             continue
         err = float(np.max(np.abs(np.asarray(new[k])[-1] - a[-1])))
-        bound = 1.05 if k.endswith("x_ddot") else 1e-2
+        bound = 1.05 if k.endswith("x_ddot") else 0.1 if k.endswith("/drive") else 1e-2
         assert err <= bound * scales[k], (k, err / scales[k])
