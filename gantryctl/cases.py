@@ -42,7 +42,7 @@ from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficient
 from .fe.element import shape_functions
 from .params import FRAME_STARTS, Drive, Initial
 from .result import SimulationResult
-from .simulators import FECrane, RigidCrane, crane_state
+from .simulators import FECrane, RigidCrane, SimState, crane_state
 
 __all__ = [
     "FLEXIBILITIES",
@@ -160,11 +160,11 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     if dt > t_end:
         raise GantryError("time step longer than the run", field="dt", value=dt, expected=f"dt <= t_end = {t_end:g} s")
     check_run_size(t_end, dt, _CRANE_SIGNALS + 3 * len(tuple(nodes)))
-    fem = frame if isinstance(frame, FEModel) else assemble(frame)
-    fr = fem.frame
+    fr = frame.frame if isinstance(frame, FEModel) else frame
     drive = FixedTrolley() if drive is None else drive
     rigid_cable = flexibility in ("rigid", "frame")
-    if flexibility in ("frame", "full"):
+    if flexibility in ("frame", "full"):  # the frame is assembled only when it is elastic
+        fem = frame if isinstance(frame, FEModel) else assemble(frame)
         f1 = float(modal_analysis(fem, 1, check=False).frequencies_hz[0])
         if f1 > 0 and dt > 1.0 / (MIN_STEPS_PER_PERIOD * f1):
             raise GantryError(f"time step too coarse for the frame's first mode ({f1:.4g} Hz, period {1 / f1:.4g} s)",
@@ -201,8 +201,6 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
                           expected=f"> {-crane.l_p} m")
     if drive.mode == "force":
         check_swing_step(crane, dt, theta0, phi0)
-    c0 = [xs, theta0] + ([] if planar else [phi0]) + ([] if rigid_cable else [d0])
-    xc0 = np.array(c0 + [vs] + [0.0] * (len(c0) - 1))
     info = {"flexibility": flexibility, "drive": type(drive).__name__, "m_T+m_p": crane.m_T + crane.m_p,
             "g": crane.g, "rk4_dt_limit": rk4_dt_limit(crane, rigid_cable, drive.mode)}
     if frame_start not in FRAME_STARTS:
@@ -231,8 +229,6 @@ def _static_start(sim, initial, u0):
     """The full-FE simulator's start with the frame deflected under the crane at rest and
     the drive's value at t = 0 (``frame = "static"`` / ``"static_vertical"``; the deflection
     cases I/III have always started from), or undeformed (``"rest"``)."""
-    from .simulators import SimState
-
     if initial.frame == "rest":
         return initial
     cs = sim.sim
