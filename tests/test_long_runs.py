@@ -93,7 +93,7 @@ def test_the_same_inputs_give_bit_identical_case2_results():
     fem = load_model("ss_beam")
     a, b = (simulate_moving_load(fem, ConstantVelocity(0.0, 0.75), mass=10.0, dt=1e-4, progress=False)
             for _ in range(2))
-    assert a.cp.tobytes() == b.cp.tobytes() and a.x_T.tobytes() == b.x_T.tobytes()
+    assert a.outputs.tobytes() == b.outputs.tobytes() and a.output_names == b.output_names
 
 
 def test_results_carry_version_parameters_and_hash(tmp_path):
@@ -120,8 +120,8 @@ def test_cli_result_files_carry_provenance_and_repeat_bit_identically(tmp_path, 
         assert sorted(z0.files) == sorted(z1.files)
         info = json.loads(str(z0["info"]))
         for k in z0.files:
-            if k == "info" or k.endswith("meta"):
-                continue  # wall-clock seconds in case II metadata
+            if k.endswith("info"):
+                continue  # wall-clock seconds in the case II runs' info (and the provenance)
             assert z0[k].tobytes() == z1[k].tobytes(), k
     assert info["gantryctl"] == __version__ and info["t_end_override"] == 0.2
     assert info["scenario_hash"] == file_hash(models_dir() / f"{scenario}.toml")
