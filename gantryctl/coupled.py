@@ -36,6 +36,7 @@ import ctypes
 import hashlib
 import math
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -85,6 +86,43 @@ Z_MAX_BYTES = 32 * 2**20
 
 #: Steps per call of the native loop in :meth:`CoupledSimulator.run`.
 NATIVE_CHUNK = 1000
+
+
+def _isa_flags():
+    """``-mavx2 -mfma`` where the CPU has both (x86-64), else nothing.
+
+    The flags name the instruction set rather than ``-march=native``: the cache key holds
+    the flags, so a cache shared with an older CPU (which computes flags without them)
+    never hands it a library it cannot run. ``-ffp-contract=off`` goes with them
+    everywhere: no fused multiply-add contraction, so the arithmetic (and the golden
+    trajectories) are those of the plain build.
+    """
+    if os.environ.get("GANTRYCTL_NO_ISA") or platform.machine().lower() not in ("x86_64", "amd64"):
+        return ()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    have = set(line.split(":", 1)[1].split())
+                    return ("-mavx2", "-mfma") if {"avx2", "fma"} <= have else ()
+    except OSError:
+        pass
+    return ()
+
+
+#: Compiler flags of the compiled coupling passes (CasADi C; -O1 compiles these long
+#: straight-line functions in a fraction of -O2's time for the same speed).
+PASS_FLAGS = ("-O1", *_isa_flags(), "-ffp-contract=off")
+
+#: Compiler flags of the native step loop (``_KERNEL_SOURCE``).
+KERNEL_FLAGS = ("-O3", *_isa_flags(), "-ffp-contract=off")
+
+
+def _native_pass(fun, enabled):
+    """A :class:`~gantryctl.compiled.NativeVectorFunction` of ``fun`` built with :data:`PASS_FLAGS`."""
+    if not enabled or _compiled._compiler() is None:
+        return native_vector(fun, enabled=False)
+    return _compiled.NativeVectorFunction(_compiled.library(fun, PASS_FLAGS), fun, PASS_FLAGS)
 
 
 # ----------------------------------------------------------------------------------------
@@ -299,6 +337,103 @@ static void apply_z(void** P, ci* I, int e, const double* c, double* q1) {
     }
 }
 
+/* Newmark with a prescribed moving element (MovingNewmark.run_schedule; load case II): m steps.
+   T: Le rp first perm work Sp Si Sx F X idx Z H y0 b q1 outd iperm states; J: n ns nout hasz;
+   D: a0..a7. Step k: element elem[k], load c_k = fk[k] + M3[k] (hm_e; hc_e; y0_e) (M3 NULL: c_k = fk[k]),
+   y0 = A0^-1 (F + [M C] (hm; hc)), q1 = y0 + Z_e c_k; out[k] = q1[outd]. Returns 0, or 1 + k when
+   the state after step k is not finite (it is kept for the report). */
+int gk_newmark(void** T, const ci* J, const double* D, int m, const int* elem, const double* fk, const double* M3,
+               double* out) {
+    const int n = (int)J[0], ns = (int)J[1], nout = (int)J[2], hasz = (int)J[3], n1 = n + 1;
+    const double* Le = (const double*)T[0];
+    const ci* rp = (const ci*)T[1];
+    const int* first = (const int*)T[2];
+    const int* perm = (const int*)T[3];
+    double* work = (double*)T[4];
+    const int* Sp = (const int*)T[5];
+    const int* Si = (const int*)T[6];
+    const double* Sx = (const double*)T[7];
+    const double* F = (const double*)T[8];
+    double* X = (double*)T[9];
+    const int* idxs = (const int*)T[10];
+    const double* Zs = (const double*)T[11];
+    double* hm = (double*)T[12];
+    double* hc = hm + n1;
+    double* y0 = (double*)T[13];
+    double* b = (double*)T[14];
+    double* q1 = (double*)T[15];
+    const int* outd = (const int*)T[16];
+    const ci* ip = (const ci*)T[17];
+    double* states = (double*)T[18];
+    const double a0 = D[0], a1 = D[1], a2 = D[2], a3 = D[3], a4 = D[4], a5 = D[5], a6 = D[6], a7 = D[7];
+    double* q = X;
+    double* v = X + n1;
+    double* a = X + 2 * (size_t)n1;
+    double g[3 * 64], c[64];
+    int i, j, k;
+    if (ns > 64) return 1;
+    for (k = 0; k < m; k++) {
+        const int e = elem[k];
+        const int* idx = idxs + (size_t)e * ns;
+        double fin = 0.0;
+        for (i = 0; i < n1; i++) {
+            hm[i] = a0 * q[i] + a2 * v[i] + a3 * a[i];
+            hc[i] = a1 * q[i] + a4 * v[i] + a5 * a[i];
+        }
+        for (i = 0; i < n1; i++) {
+            double s = 0.0;
+            int p;
+            for (p = Sp[i]; p < Sp[i + 1]; p++) s += Sx[p] * hm[Si[p]];
+            b[i] = F[i] + s;
+        }
+        band_solve(n, Le, rp, first, perm, work, b, y0, 0);
+        y0[n] = 0.0;
+        if (M3) {
+            const double* Mk = M3 + (size_t)k * ns * 3 * ns;
+            for (j = 0; j < ns; j++) { g[j] = hm[idx[j]]; g[ns + j] = hc[idx[j]]; g[2 * ns + j] = y0[idx[j]]; }
+            for (i = 0; i < ns; i++) {
+                const double* Mr = Mk + (size_t)i * 3 * ns;
+                double s = 0.0;
+                for (j = 0; j < 3 * ns; j++) s += Mr[j] * g[j];
+                c[i] = fk[(size_t)k * ns + i] + s;
+            }
+        } else {
+            for (i = 0; i < ns; i++) c[i] = fk[(size_t)k * ns + i];
+        }
+        if (hasz) {
+            const double* Z = Zs + (size_t)e * n1 * ns;
+            for (i = 0; i < n1; i++) {
+                const double* Zr = Z + (size_t)i * ns;
+                double s = 0.0;
+                for (j = 0; j < ns; j++) s += Zr[j] * c[j];
+                q1[i] = y0[i] + s;
+            }
+        } else {
+            int start = n;
+            for (i = 0; i < n1; i++) b[i] = 0.0;
+            for (j = 0; j < ns; j++) b[idx[j]] += c[j];
+            for (j = 0; j < ns; j++) if (idx[j] < n && ip[idx[j]] < start) start = (int)ip[idx[j]];
+            if (start >= n) start = 0;
+            band_solve(n, Le, rp, first, perm, work, b, q1, start);
+            q1[n] = 0.0;
+            for (i = 0; i < n1; i++) q1[i] += y0[i];
+        }
+        for (i = 0; i < n1; i++) {
+            double an_ = a0 * q1[i] - hm[i];
+            v[i] += a6 * a[i];
+            v[i] += a7 * an_;
+            q[i] = q1[i];
+            a[i] = an_;
+            fin += q1[i] * 0.0;
+        }
+        q[n] = v[n] = a[n] = 0.0;
+        for (j = 0; j < nout; j++) out[(size_t)k * nout + j] = q[outd[j]];
+        if (states) for (i = 0; i < n; i++) states[(size_t)k * n + i] = q[i];
+        if (!isfinite(fin)) return 1 + k;
+    }
+    return 0;
+}
+
 /* n steps of a compiled one-step Function of the packed input (x, c, h): X[k] = f(X[k-1], C[k], h) */
 int gk_roll(void* fp, void* argv, void* resv, ci* iw, double* w, double* vin, const double* out, int nx, int nc,
             int n, const double* x0, const double* C, double h, double* X) {
@@ -350,6 +485,7 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
     if (nxc > 64) return 1;
     for (k = 0; k < nsteps; k++) {
         int e = (int)I[I_E], e1 = e, it = 0, done = 0;
+        double fin = 0.0;
         const double* o = 0;
         /* inputs at the RK4 stages and at the step end */
         if (C3) {
@@ -370,10 +506,12 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
             hm[i] = a0 * q[i] + a2 * v[i] + a3 * a[i];
             hc[i] = a1 * q[i] + a4 * v[i] + a5 * a[i];
         }
+        /* [M C] (hm; hc): hm and hc are one array (hc = hm + n1), so a column index of S
+           is an index into it */
         for (i = 0; i < n1; i++) {
             double s = 0.0;
             int p;
-            for (p = Sp[i]; p < Sp[i + 1]; p++) { int c = Si[p]; s += Sx[p] * (c < n1 ? hm[c] : hc[c - n1]); }
+            for (p = Sp[i]; p < Sp[i + 1]; p++) s += Sx[p] * hm[Si[p]];
             b[i] = F[i] + s;
         }
         band_solve(n, (const double*)P[P_L], (const ci*)P[P_RP], (const int*)P[P_FIRST], (const int*)P[P_PERM],
@@ -385,7 +523,7 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
             gather4(P, I, e);
             if (call(P, 0)) return 1 + k;
             o = (const double*)P[P_OUTM];
-            if (lo[e] <= o[ix] && o[ix] < hi[e]) { apply_z(P, I, e, o + oc3, q1); it = 1; done = 1; }
+            if (lo[e] <= o[ix] && o[ix] < hi[e]) { it = 1; done = 1; }
         }
         if (!done) {
             for (it = 0; it < (int)I[I_PASSES]; it++) {
@@ -393,20 +531,40 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
                 e1 = crane_part(P, I, D, e, xc);
                 if (e1 < 0) { for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = xc[j]; return 1 + k; }
                 o = (const double*)P[P_OUTP];
-                apply_z(P, I, e1, o + oc3, q1);
-                if (it + 1 < (int)I[I_PASSES])
+                if (it + 1 < (int)I[I_PASSES]) {
+                    apply_z(P, I, e1, o + oc3, q1);
                     for (i = 0; i < n1; i++) an[i] = a0 * q1[i] - hm[i];
+                }
             }
             it = (int)I[I_PASSES] - 1;
         }
         for (j = 0; j < nxc; j++) xc1[j] = o[oc0 + j];
-        /* commit */
-        for (i = 0; i < n1; i++) {
-            double an_ = a0 * q1[i] - hm[i];
-            v[i] += a6 * a[i];
-            v[i] += a7 * an_;
-            q[i] = q1[i];
-            a[i] = an_;
+        /* commit, fused with q1 = y0 + Z_e c (stored Z_e) and the finiteness sum */
+        if (I[I_HASZ]) {
+            const double* Z = (const double*)P[P_Z] + (size_t)e1 * n1 * ns;
+            const double* c = o + oc3;
+            for (i = 0; i < n1; i++) {
+                const double* Zr = Z + (size_t)i * ns;
+                double s = 0.0, q1i, an_;
+                for (j = 0; j < ns; j++) s += Zr[j] * c[j];
+                q1i = y0[i] + s;
+                an_ = a0 * q1i - hm[i];
+                v[i] += a6 * a[i];
+                v[i] += a7 * an_;
+                q[i] = q1i;
+                a[i] = an_;
+                fin += q1i * 0.0;
+            }
+        } else {
+            apply_z(P, I, e1, o + oc3, q1);
+            for (i = 0; i < n1; i++) {
+                double an_ = a0 * q1[i] - hm[i];
+                v[i] += a6 * a[i];
+                v[i] += a7 * an_;
+                q[i] = q1[i];
+                a[i] = an_;
+                fin += q1[i] * 0.0;
+            }
         }
         q[n] = v[n] = a[n] = an[n] = 0.0;
         for (j = 0; j < nxc; j++) xc[j] = xc1[j];
@@ -428,7 +586,7 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
             I[I_K] += 1;
             /* the swing angle is checked where the Python loop checks it: every I_EVERY levels */
             if (iphi >= 0 && I[I_K] % I[I_EVERY] == 0 && fabs(xc[iphi]) > 1.4835298641951802) bad = 1;
-            if (!bad) { double s = 0.0; for (i = 0; i < n; i++) s += q[i] * 0.0; bad = !isfinite(s); }
+            if (!bad) bad = !isfinite(fin);
             if (bad) return -(1 + k);
         }
         (void)it; (void)ns;
@@ -444,7 +602,7 @@ _KERNEL_LOCK = threading.Lock()
 def _kernel():
     """The compiled step-loop library (ctypes), or None without a C compiler.
 
-    Compiled once per machine with ``gcc -O3`` into :func:`gantryctl.compiled.cache_dir`
+    Compiled once per machine with :data:`KERNEL_FLAGS` into :func:`gantryctl.compiled.cache_dir`
     (keyed by the source's hash; an atomic rename publishes it).
     """
     with _KERNEL_LOCK:
@@ -455,7 +613,7 @@ def _kernel():
             shutil.which(os.environ.get("GANTRYCTL_CC", "")) if os.environ.get("GANTRYCTL_CC")
             else shutil.which("gcc") or shutil.which("cc"))
         if cc is not None:
-            key = hashlib.sha1(_KERNEL_SOURCE.encode()).hexdigest()[:16]
+            key = hashlib.sha1("\0".join((_KERNEL_SOURCE, *KERNEL_FLAGS)).encode()).hexdigest()[:16]
             path = _compiled.cache_dir() / f"gantry_kernel_{key}.so"
             if not path.exists():
                 tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
@@ -464,7 +622,7 @@ def _kernel():
                     with open(c, "w") as fh:
                         fh.write(_KERNEL_SOURCE)
                     out = os.path.join(tmp, path.name)
-                    subprocess.run([cc, "-O3", "-shared", "-fPIC", "-w", "-o", out, c, "-lm"], check=True,
+                    subprocess.run([cc, *KERNEL_FLAGS, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"], check=True,
                                    capture_output=True, timeout=300)
                     os.replace(out, path)
                 except (subprocess.SubprocessError, OSError):
@@ -483,6 +641,8 @@ def _kernel():
                                         ctypes.c_double, vp]
                 lib.gk_rollt.restype = ctypes.c_int
                 lib.gk_rollt.argtypes = [vp, vp, ctypes.c_int, ctypes.c_double]
+                lib.gk_newmark.restype = ctypes.c_int
+                lib.gk_newmark.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp]
                 lib.gk_solve.restype = ctypes.c_int
                 lib.gk_solve.argtypes = [ctypes.c_int, vp, vp, vp, vp, vp, vp, vp]
         _KERNEL["lib"] = lib
@@ -1377,8 +1537,8 @@ class CoupledSimulator:
         parts2 = list(parts)
         parts2[1] = G4b
         flat2 = ca.Function(f"gantry_fused_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts2)))])
-        fused = native_vector(flat2, enabled=self.compile) if self.coupling == "corrected" else None
-        return (native_vector(flat, enabled=self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused,
+        fused = _native_pass(flat2, self.compile) if self.coupling == "corrected" else None
+        return (_native_pass(flat, self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused,
                 (flat, flat2))
 
     def static_state(self, x_T, xc0, u0=None):
@@ -1929,7 +2089,7 @@ class _NativeLoop:
             return a
 
         def fun_tables(fun):
-            path = _compiled.library(fun).result()
+            path = _compiled.library(fun, PASS_FLAGS).result()
             if path is None:
                 raise OSError("no native pass")
             dl = ctypes.CDLL(str(path))
@@ -1955,7 +2115,9 @@ class _NativeLoop:
         fp = fun_tables(flat)
         self.out_main, self.out_pass = fm[5], fp[5]
         self.xc = arr(st.xc)
-        self.y0, self.hm, self.hc, self.q1, self.b = (arr(np.zeros(n + 1)) for _ in range(5))
+        self.y0, self.q1, self.b = (arr(np.zeros(n + 1)) for _ in range(3))
+        H = arr(np.zeros(2 * (n + 1)))  # (hm; hc): the column space of S = [M C]
+        self.hm, self.hc = H[:n + 1], H[n + 1:]
         tab = nm.idx
         self.outd = arr(sim.out_dofs, np.int32)
         ns = sup.n_s
