@@ -33,22 +33,13 @@ Axes and units: x along the top beam, y up, z lateral; SI.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import threading
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
-import scipy.linalg as sla
 import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .eom import CraneParams, build_crane_model, direct_field, element_field
 from . import compiled as _compiled
@@ -57,6 +48,8 @@ from .integrate import RK4_STAGE_SAMPLE, rk_step, tableau
 from .errors import GantryError, SimulationError, check_positive
 from .fe.assemble import FEModel, element_rotations, static_solve
 from .fe.element import shape_functions
+from .newmark import (DENSE_MAX, KERNEL_FLAGS, NEWMARK_C, BandedCholesky, MovingNewmark, _isa_flags, _type_newmark,
+                      native_library)
 
 __all__ = [
     "BandedCholesky",
@@ -68,6 +61,8 @@ __all__ = [
     "CraneRun",
     "rk4_dt_limit",
     "stage_inputs",
+    "crossing_time",
+    "first_root",
 ]
 
 #: Coupling schemes: passes of the crane-frame stagger per step.
@@ -75,9 +70,6 @@ COUPLINGS = ("thesis", "corrected", "iterated")
 
 #: Compiled coupling passes, per crane model and moving mass (one process).
 _PASS_CACHE = {}
-
-#: The legacy dense path (``solver="auto"``) inverts ``A0`` up to this many free DOFs.
-DENSE_MAX = 600
 
 #: Keep ``Z_e = A0^{-1} P_e`` for every support element while they fit in this many bytes
 #: (then ``q1 = y0 + Z_e c_e`` costs 12 n flops); beyond, the moving element's share is one
@@ -88,35 +80,9 @@ Z_MAX_BYTES = 32 * 2**20
 NATIVE_CHUNK = 1000
 
 
-def _isa_flags():
-    """``-mavx2 -mfma`` where the CPU has both (x86-64), else nothing.
-
-    The flags name the instruction set rather than ``-march=native``: the cache key holds
-    the flags, so a cache shared with an older CPU (which computes flags without them)
-    never hands it a library it cannot run. ``-ffp-contract=off`` goes with them
-    everywhere: no fused multiply-add contraction, so the arithmetic (and the golden
-    trajectories) are those of the plain build.
-    """
-    if os.environ.get("GANTRYCTL_NO_ISA") or platform.machine().lower() not in ("x86_64", "amd64"):
-        return ()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("flags"):
-                    have = set(line.split(":", 1)[1].split())
-                    return ("-mavx2", "-mfma") if {"avx2", "fma"} <= have else ()
-    except OSError:
-        pass
-    return ()
-
-
 #: Compiler flags of the compiled coupling passes (CasADi C; -O1 compiles these long
 #: straight-line functions in a fraction of -O2's time for the same speed).
 PASS_FLAGS = ("-O1", *_isa_flags(), "-ffp-contract=off")
-
-#: Compiler flags of the native step loop (``_KERNEL_SOURCE``).
-KERNEL_FLAGS = ("-O3", *_isa_flags(), "-ffp-contract=off")
-
 
 def _native_pass(fun, enabled):
     """A :class:`~gantryctl.compiled.NativeVectorFunction` of ``fun`` built with :data:`PASS_FLAGS`."""
@@ -128,12 +94,8 @@ def _native_pass(fun, enabled):
 # ----------------------------------------------------------------------------------------
 # the native step loop: banded Cholesky + Newmark update + the compiled crane pass, in C
 # ----------------------------------------------------------------------------------------
-_KERNEL_SOURCE = r"""
+_KERNEL_SOURCE = NEWMARK_C + r"""
 /* gantryctl coupled Newmark-RK4 step loop (see gantryctl/coupled.py, _KERNEL_SOURCE). */
-#include <math.h>
-#include <string.h>
-
-typedef long long ci;
 typedef int (*cfun)(const double** arg, double** res, ci* iw, double* w, int mem);
 
 /* pointer slots */
@@ -147,67 +109,6 @@ enum { I_N, I_KD, I_S_COLS, I_NS, I_NXC, I_NE, I_NPF, I_NNODES, I_O_XC, I_O_G4, 
 /* double slots */
 enum { D_A0, D_A1, D_A2, D_A3, D_A4, D_A5, D_A6, D_A7, D_DT, D_LEN, D_FMAX, D_AMAX, D_VMAX, D_TAU, D_LAST0,
        D_LAST1, D_CF0, D_CF1, D_CF2, D_ND };
-
-/* solve L L^T x = b in the permuted numbering; b (original numbering, n) -> x (original, n).
-   Row i of L is stored from its first nonzero column on: Le[rp[i] + j - first[i]] = L[i][j],
-   the diagonal slot holding 1 / L[i][i]; rows of b before `start` are zero. */
-static void band_solve(int n, const double* restrict Le, const ci* restrict rp, const int* restrict first,
-                       const int* restrict perm, double* restrict w, const double* restrict b,
-                       double* restrict x, int start) {
-    int i, j;
-    for (i = 0; i < start; i++) w[i] = 0.0;
-    for (i = start; i < n; i++) w[i] = b[perm[i]];
-    for (i = start; i < n; i++) { /* forward: dot form */
-        const double* Li = Le + rp[i] - first[i];   /* Li[j] = L[i][j] */
-        int j0 = first[i] > start ? first[i] : start;
-        double s0 = 0.0, s1_ = 0.0, s2 = 0.0, s3 = 0.0;
-        for (j = j0; j + 3 < i; j += 4) {
-            s0 += Li[j] * w[j]; s1_ += Li[j + 1] * w[j + 1]; s2 += Li[j + 2] * w[j + 2]; s3 += Li[j + 3] * w[j + 3];
-        }
-        for (; j < i; j++) s0 += Li[j] * w[j];
-        w[i] = (w[i] - ((s0 + s1_) + (s2 + s3))) * Li[i];
-    }
-    for (i = n - 1; i >= 0; i--) { /* backward: axpy form with row i of L */
-        const double* Li = Le + rp[i] - first[i];
-        double xi = w[i] * Li[i];
-        w[i] = xi;
-        for (j = first[i]; j < i; j++) w[j] -= Li[j] * xi;
-    }
-    for (i = 0; i < n; i++) x[perm[i]] = w[i];
-}
-
-/* selected inverse: Zb[i*(kd+1) + d] = (A^-1)[i][i+d] (permuted numbering) for d <= kd */
-int gk_selinv(int n, int kd, const double* L, double* Zb) {
-    int i, a, d;
-    const int s1 = kd + 1;
-    for (i = n - 1; i >= 0; i--) {
-        const double Lii = 1.0 / L[(size_t)i * s1 + kd]; /* the diagonal slot holds 1 / L[i][i] */
-        int m = kd < n - 1 - i ? kd : n - 1 - i;
-        for (d = 1; d <= m; d++) {
-            double s = 0.0;
-            for (a = 1; a <= m; a++) {
-                int k = i + a, j = i + d;
-                double Lki = L[(size_t)k * s1 + kd - a];
-                double Zkj = k <= j ? Zb[(size_t)k * s1 + (j - k)] : Zb[(size_t)j * s1 + (k - j)];
-                s += Lki * Zkj;
-            }
-            Zb[(size_t)i * s1 + d] = -s / Lii;
-        }
-        {
-            double s = 0.0;
-            for (a = 1; a <= m; a++) s += L[(size_t)(i + a) * s1 + kd - a] * Zb[(size_t)i * s1 + a];
-            Zb[(size_t)i * s1] = (1.0 / Lii - s) / Lii;
-        }
-    }
-    return 0;
-}
-
-/* x = A^{-1} b (original numbering, n) */
-int gk_solve(int n, const double* Le, const ci* rp, const int* first, const int* perm, double* work,
-             const double* b, double* x) {
-    band_solve(n, Le, rp, first, perm, work, b, x, 0);
-    return 0;
-}
 
 static double clip(double x, double lim) { return isinf(lim) ? x : fmin(fmax(x, -lim), lim); }
 
@@ -256,6 +157,18 @@ static int call(void** P, int which) {
     return f((const double**)P[P_ARGM], (double**)P[P_RESM], (ci*)P[P_IWM], (double*)P[P_WM], 0);
 }
 
+/* smallest root > thr of a t^2 + b t + c, or inf (gantryctl.coupled.first_root) */
+static double first_root(double a, double b, double c, double thr) {
+    double sgn = b >= 0 ? 1.0 : -1.0, disc = b * b - 4.0 * a * c, q, r, best = INFINITY;
+    if (!(disc >= 0)) return INFINITY;
+    q = -0.5 * (b + sgn * sqrt(fmax(disc, 0.0)));
+    r = q / a;
+    if (r > thr) best = r;
+    r = c / q;
+    if (r > thr && r < best) best = r;
+    return best;
+}
+
 /* element holding x, or -1 off the beam / non-finite (TopBeamSupport.locate) */
 static int locate(void** P, ci* I, double* D, double x) {
     const double* xn = (const double*)P[P_XN];
@@ -279,16 +192,22 @@ static int crane_part(void** P, ci* I, double* D, int e, const double* xc) {
     const double* o = (const double*)P[P_OUTP];
     const double* lo = (const double*)P[P_LO];
     const double* hi = (const double*)P[P_HI];
-    int ix = (int)I[I_IX], nxc = (int)I[I_NXC], e1, j;
+    int ix = (int)I[I_IX], ixd = (int)I[I_IXD], nxc = (int)I[I_NXC], e1, j;
     double dt = D[D_DT], xb, tau;
     if (call(P, 1)) return -2;
     if (lo[e] <= o[ix] && o[ix] < hi[e]) return e;
     e1 = locate(P, I, D, o[ix]);
     if (e1 < 0) return -1;
     xb = o[ix] >= hi[e] ? hi[e] : lo[e];
-    tau = dt * fmin(fmax((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0);
+    /* gantryctl.coupled.crossing_time: quadratic prediction, one Newton step on the integrated path */
+    tau = fmin(first_root(0.5 * D[D_LAST0], xc[ixd], xc[ix] - xb, 1e-9 * dt), dt);
     vin[I[I_O_H]] = tau;
     if (call(P, 1)) return -2;
+    if (fabs(o[ixd]) * dt > 1e-12 * (hi[e] - lo[e])) {
+        tau = fmin(fmax(tau - (o[ix] - xb) / o[ixd], 0.0), dt);
+        vin[I[I_O_H]] = tau;
+        if (call(P, 1)) return -2;
+    }
     for (j = 0; j < nxc; j++) vin[I[I_O_XC] + j] = o[I[I_OC0] + j];
     gather4(P, I, e1);
     gather_y0e(P, I, e1);
@@ -335,103 +254,6 @@ static void apply_z(void** P, ci* I, int e, const double* c, double* q1) {
         for (r = 0; r < n1; r++) q1[r] += y0[r];
         (void)perm;
     }
-}
-
-/* Newmark with a prescribed moving element (MovingNewmark.run_schedule; load case II): m steps.
-   T: Le rp first perm work Sp Si Sx F X idx Z H y0 b q1 outd iperm states; J: n ns nout hasz;
-   D: a0..a7. Step k: element elem[k], load c_k = fk[k] + M3[k] (hm_e; hc_e; y0_e) (M3 NULL: c_k = fk[k]),
-   y0 = A0^-1 (F + [M C] (hm; hc)), q1 = y0 + Z_e c_k; out[k] = q1[outd]. Returns 0, or 1 + k when
-   the state after step k is not finite (it is kept for the report). */
-int gk_newmark(void** T, const ci* J, const double* D, int m, const int* elem, const double* fk, const double* M3,
-               double* out) {
-    const int n = (int)J[0], ns = (int)J[1], nout = (int)J[2], hasz = (int)J[3], n1 = n + 1;
-    const double* Le = (const double*)T[0];
-    const ci* rp = (const ci*)T[1];
-    const int* first = (const int*)T[2];
-    const int* perm = (const int*)T[3];
-    double* work = (double*)T[4];
-    const int* Sp = (const int*)T[5];
-    const int* Si = (const int*)T[6];
-    const double* Sx = (const double*)T[7];
-    const double* F = (const double*)T[8];
-    double* X = (double*)T[9];
-    const int* idxs = (const int*)T[10];
-    const double* Zs = (const double*)T[11];
-    double* hm = (double*)T[12];
-    double* hc = hm + n1;
-    double* y0 = (double*)T[13];
-    double* b = (double*)T[14];
-    double* q1 = (double*)T[15];
-    const int* outd = (const int*)T[16];
-    const ci* ip = (const ci*)T[17];
-    double* states = (double*)T[18];
-    const double a0 = D[0], a1 = D[1], a2 = D[2], a3 = D[3], a4 = D[4], a5 = D[5], a6 = D[6], a7 = D[7];
-    double* q = X;
-    double* v = X + n1;
-    double* a = X + 2 * (size_t)n1;
-    double g[3 * 64], c[64];
-    int i, j, k;
-    if (ns > 64) return 1;
-    for (k = 0; k < m; k++) {
-        const int e = elem[k];
-        const int* idx = idxs + (size_t)e * ns;
-        double fin = 0.0;
-        for (i = 0; i < n1; i++) {
-            hm[i] = a0 * q[i] + a2 * v[i] + a3 * a[i];
-            hc[i] = a1 * q[i] + a4 * v[i] + a5 * a[i];
-        }
-        for (i = 0; i < n1; i++) {
-            double s = 0.0;
-            int p;
-            for (p = Sp[i]; p < Sp[i + 1]; p++) s += Sx[p] * hm[Si[p]];
-            b[i] = F[i] + s;
-        }
-        band_solve(n, Le, rp, first, perm, work, b, y0, 0);
-        y0[n] = 0.0;
-        if (M3) {
-            const double* Mk = M3 + (size_t)k * ns * 3 * ns;
-            for (j = 0; j < ns; j++) { g[j] = hm[idx[j]]; g[ns + j] = hc[idx[j]]; g[2 * ns + j] = y0[idx[j]]; }
-            for (i = 0; i < ns; i++) {
-                const double* Mr = Mk + (size_t)i * 3 * ns;
-                double s = 0.0;
-                for (j = 0; j < 3 * ns; j++) s += Mr[j] * g[j];
-                c[i] = fk[(size_t)k * ns + i] + s;
-            }
-        } else {
-            for (i = 0; i < ns; i++) c[i] = fk[(size_t)k * ns + i];
-        }
-        if (hasz) {
-            const double* Z = Zs + (size_t)e * n1 * ns;
-            for (i = 0; i < n1; i++) {
-                const double* Zr = Z + (size_t)i * ns;
-                double s = 0.0;
-                for (j = 0; j < ns; j++) s += Zr[j] * c[j];
-                q1[i] = y0[i] + s;
-            }
-        } else {
-            int start = n;
-            for (i = 0; i < n1; i++) b[i] = 0.0;
-            for (j = 0; j < ns; j++) b[idx[j]] += c[j];
-            for (j = 0; j < ns; j++) if (idx[j] < n && ip[idx[j]] < start) start = (int)ip[idx[j]];
-            if (start >= n) start = 0;
-            band_solve(n, Le, rp, first, perm, work, b, q1, start);
-            q1[n] = 0.0;
-            for (i = 0; i < n1; i++) q1[i] += y0[i];
-        }
-        for (i = 0; i < n1; i++) {
-            double an_ = a0 * q1[i] - hm[i];
-            v[i] += a6 * a[i];
-            v[i] += a7 * an_;
-            q[i] = q1[i];
-            a[i] = an_;
-            fin += q1[i] * 0.0;
-        }
-        q[n] = v[n] = a[n] = 0.0;
-        for (j = 0; j < nout; j++) out[(size_t)k * nout + j] = q[outd[j]];
-        if (states) for (i = 0; i < n; i++) states[(size_t)k * n + i] = q[i];
-        if (!isfinite(fin)) return 1 + k;
-    }
-    return 0;
 }
 
 /* n steps of a compiled one-step Function of the packed input (x, c, h): X[k] = f(X[k-1], C[k], h) */
@@ -595,58 +417,112 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
 }
 """
 
-_KERNEL = {}
-_KERNEL_LOCK = threading.Lock()
-
-
 def _kernel():
     """The compiled step-loop library (ctypes), or None without a C compiler.
 
-    Compiled once per machine with :data:`KERNEL_FLAGS` into :func:`gantryctl.compiled.cache_dir`
-    (keyed by the source's hash; an atomic rename publishes it).
+    :data:`gantryctl.newmark.NEWMARK_C` (banded solves, the case-II Newmark loop) and the
+    coupled loop, compiled once per machine with :data:`KERNEL_FLAGS` (see
+    :func:`gantryctl.newmark.native_library`).
     """
-    with _KERNEL_LOCK:
-        if "lib" in _KERNEL:
-            return _KERNEL["lib"]
-        lib = None
-        cc = None if os.environ.get("GANTRYCTL_NO_COMPILE") else (
-            shutil.which(os.environ.get("GANTRYCTL_CC", "")) if os.environ.get("GANTRYCTL_CC")
-            else shutil.which("gcc") or shutil.which("cc"))
-        if cc is not None:
-            key = hashlib.sha1("\0".join((_KERNEL_SOURCE, *KERNEL_FLAGS)).encode()).hexdigest()[:16]
-            path = _compiled.cache_dir() / f"gantry_kernel_{key}.so"
-            if not path.exists():
-                tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
-                try:
-                    c = os.path.join(tmp, "kernel.c")
-                    with open(c, "w") as fh:
-                        fh.write(_KERNEL_SOURCE)
-                    out = os.path.join(tmp, path.name)
-                    subprocess.run([cc, *KERNEL_FLAGS, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"], check=True,
-                                   capture_output=True, timeout=300)
-                    os.replace(out, path)
-                except (subprocess.SubprocessError, OSError):
-                    path = None
-                finally:
-                    shutil.rmtree(tmp, ignore_errors=True)
-            if path is not None:
-                lib = ctypes.CDLL(str(path))
-                vp = ctypes.c_void_p
-                lib.gk_run.restype = ctypes.c_int
-                lib.gk_run.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp, ctypes.c_int]
-                lib.gk_selinv.restype = ctypes.c_int
-                lib.gk_selinv.argtypes = [ctypes.c_int, ctypes.c_int, vp, vp]
-                lib.gk_roll.restype = ctypes.c_int
-                lib.gk_roll.argtypes = [vp, vp, vp, vp, vp, vp, vp, ctypes.c_int, ctypes.c_int, ctypes.c_int, vp, vp,
-                                        ctypes.c_double, vp]
-                lib.gk_rollt.restype = ctypes.c_int
-                lib.gk_rollt.argtypes = [vp, vp, ctypes.c_int, ctypes.c_double]
-                lib.gk_newmark.restype = ctypes.c_int
-                lib.gk_newmark.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp]
-                lib.gk_solve.restype = ctypes.c_int
-                lib.gk_solve.argtypes = [ctypes.c_int, vp, vp, vp, vp, vp, vp, vp]
-        _KERNEL["lib"] = lib
-        return lib
+    lib = native_library(_KERNEL_SOURCE, "gantry_kernel")
+    if lib is not None and not hasattr(lib, "_gantry_typed"):
+        vp = ctypes.c_void_p
+        lib.gk_run.restype = ctypes.c_int
+        lib.gk_run.argtypes = [vp, vp, vp, ctypes.c_int, vp, vp, vp, vp, ctypes.c_int]
+        lib.gk_roll.restype = ctypes.c_int
+        lib.gk_roll.argtypes = [vp, vp, vp, vp, vp, vp, vp, ctypes.c_int, ctypes.c_int, ctypes.c_int, vp, vp,
+                                ctypes.c_double, vp]
+        lib.gk_rollt.restype = ctypes.c_int
+        lib.gk_rollt.argtypes = [vp, vp, ctypes.c_int, ctypes.c_double]
+        _type_newmark(lib)
+        lib._gantry_typed = True
+    return lib
+
+
+# ----------------------------------------------------------------------------------------
+# the node-crossing rule (one for every simulator)
+# ----------------------------------------------------------------------------------------
+def _ops(*xs):
+    """(if_else, fmin, fmax, sqrt, fabs) for floats, or CasADi's for symbolic arguments."""
+    if any(isinstance(x, (ca.SX, ca.MX, ca.DM)) for x in xs):
+        return ca.if_else, ca.fmin, ca.fmax, ca.sqrt, ca.fabs
+    return (lambda c, a, b: a if c else b), min, max, lambda v: math.sqrt(v) if v >= 0.0 else math.nan, abs
+
+
+def first_root(a, b, c, thr):
+    """Smallest root greater than ``thr`` of ``a t^2 + b t + c`` (``inf`` if none).
+
+    Branch-free in CasADi (SX/MX arguments) and plain floats alike; the roots are
+    formed without cancellation (``q = -(b + sign(b) sqrt(b^2 - 4ac)) / 2``, roots
+    ``q / a`` and ``c / q``), so ``a = 0`` gives the linear root.
+
+    Parameters
+    ----------
+    a, b, c : float or casadi.SX or casadi.MX
+        Coefficients.
+    thr : float or casadi.SX or casadi.MX
+        Roots at or below it do not count.
+
+    Returns
+    -------
+    float or casadi expression
+    """
+    if_else, fmin, fmax, sqrt, _ = _ops(a, b, c, thr)
+    sgn = if_else(b >= 0, 1.0, -1.0)
+    disc = b * b - 4.0 * a * c
+    q = -0.5 * (b + sgn * sqrt(fmax(disc, 0.0)))
+    ok = disc >= 0
+
+    def valid(num, den):
+        if isinstance(den, (int, float)) and den == 0.0:
+            return math.inf
+        r = num / den
+        if isinstance(r, float):
+            return r if ok and r > thr else math.inf
+        return if_else(ok * (r > thr), r, math.inf)
+
+    return fmin(valid(q, a), valid(c, q))
+
+
+def crossing_time(x_node, h, x0, v0, a0, advance, length=1.0):
+    """Time after a step's start at which the trolley reaches the node ``x_node`` [s].
+
+    The one node-crossing rule of the full-FE coupled pass and the reduced plant: the
+    quadratic prediction from the step's start (the first root of
+    ``x0 + v0 t + a0 t^2 / 2 = x_node``, at most ``h``), refined by one Newton step on
+    the integrated trajectory: with ``(x_a, v_a) = advance(tau)``,
+    ``tau <- clip(tau - (x_a - x_node) / v_a, 0, h)`` (skipped where the trolley is at
+    rest, ``|v_a| h <= 1e-12 length``). The prediction is O(h^3) in position, the
+    Newton step squares that error, so the split step keeps the integrator's order
+    where the FE field's derivatives jump at the nodes. Pure: ``advance`` only
+    integrates (floats in C-compiled passes, CasADi expressions in the reduced plant).
+
+    Parameters
+    ----------
+    x_node : float or casadi expression
+        Node position along the beam [m].
+    h : float or casadi expression
+        Step length [s].
+    x0, v0, a0 : float or casadi expression
+        Trolley position [m], speed [m/s] and acceleration [m/s^2] at the step's start.
+    advance : callable
+        ``advance(tau) -> (x, v)``: position [m] and speed [m/s] integrated from the
+        step's start over ``tau`` on the element the trolley starts on.
+    length : float or casadi expression
+        Length scale of the rest test [m] (the element length).
+
+    Returns
+    -------
+    float or casadi expression
+        The crossing time in ``[0, h]`` [s].
+    """
+    if_else, fmin, fmax, _, fabs = _ops(x_node, h, x0, v0, a0)
+    tau = fmin(first_root(0.5 * a0, v0, x0 - x_node, 1e-9 * h), h)
+    xa, va = advance(tau)
+    moving = fabs(va) * h > 1e-12 * length
+    if isinstance(moving, bool):
+        return min(max(tau - (xa - x_node) / va, 0.0), h) if moving else tau
+    return if_else(moving, fmin(fmax(tau - (xa - x_node) / va, 0.0), h), tau)
 
 
 #: Slots of the kernel's pointer (P), integer (I) and double (D) tables (see the C enums).
@@ -777,137 +653,6 @@ class NativeRoll:
         return self._X[:n]
 
 
-class BandedCholesky:
-    """``A = L L^T`` of a sparse symmetric positive definite matrix, renumbered to a narrow band.
-
-    Reverse Cuthill-McKee renumbering, LAPACK's banded Cholesky (``dpbtrf`` through
-    :func:`scipy.linalg.cholesky_banded`), and the factor kept row by row with each row's
-    envelope (its first nonzero column), which the native solves skip to: the work per
-    solve is ``2 n p`` multiply-adds for the mean profile ``p`` (~30 on the thesis frame),
-    linear in the DOFs.
-
-    Parameters
-    ----------
-    A : sparse matrix, shape (n, n)
-        Symmetric positive definite.
-    groups : ndarray of int, shape (n_g, m), optional
-        Index groups (e.g. the free DOFs of each support element; -1 entries ignored) whose
-        every pair must fall inside the band, so that :meth:`inverse_entries` can read
-        them (an element's axial and bending DOFs need not be coupled in ``A``).
-
-    Raises
-    ------
-    numpy.linalg.LinAlgError
-        If ``A`` is not positive definite.
-    """
-
-    def __init__(self, A, groups=None):
-        A = sp.csr_matrix(A, dtype=float)
-        n = A.shape[0]
-        self.n = n
-        G = abs(A)
-        if groups is not None and n > 1:
-            rr, cc = [], []
-            for g in np.asarray(groups, dtype=int):
-                g = g[g >= 0]
-                rr.append(np.repeat(g, g.size))
-                cc.append(np.tile(g, g.size))
-            if rr:
-                rr, cc = np.concatenate(rr), np.concatenate(cc)
-                G = G + sp.csr_matrix((np.ones(rr.size), (rr, cc)), shape=(n, n))
-        perm = reverse_cuthill_mckee(G.tocsr(), symmetric_mode=False).astype(np.int64) if n > 1 else np.arange(n)
-        self.perm = np.ascontiguousarray(perm, dtype=np.int32)
-        self.iperm = np.empty(n, dtype=np.int64)
-        self.iperm[perm] = np.arange(n)
-        B = A[perm][:, perm].tocoo()
-        low = B.row >= B.col
-        r, c, v = B.row[low], B.col[low], B.data[low]
-        Gp = G.tocsr()[perm][:, perm].tocoo()
-        kd = int(np.max(np.abs(Gp.row - Gp.col))) if Gp.nnz else 0
-        self.kd = kd
-        ab = np.zeros((kd + 1, n))
-        ab[r - c, c] = v
-        self.cb = sla.cholesky_banded(ab, lower=True)
-        # row layout: Lr[i, kd - (i - j)] = L[i, j]
-        Lr = np.zeros((n, kd + 1))
-        for d in range(kd + 1):
-            Lr[d:, kd - d] = self.cb[d, :n - d]
-        Lr[:, kd] = 1.0 / Lr[:, kd]  # the native solves multiply by the reciprocal diagonal
-        self.L = np.ascontiguousarray(Lr)
-        first = np.arange(n)
-        np.minimum.at(first, r, c)
-        self.first = np.ascontiguousarray(first, dtype=np.int32)
-        self._work = np.zeros(max(n, 1))
-        # the envelope rows (first nonzero column .. diagonal), contiguous, for the solves
-        cnt = np.arange(n) - first + 1
-        self.rp = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(cnt, out=self.rp[1:])
-        cols = np.concatenate([np.arange(f, i + 1) for i, f in enumerate(first.tolist())]) if n else np.zeros(0, int)
-        rows = np.repeat(np.arange(n), cnt)
-        self.Le = np.ascontiguousarray(Lr[rows, kd - (rows - cols)])
-
-    def solve(self, b):
-        """``A^{-1} b`` for a vector or the columns of a matrix (original numbering)."""
-        b = np.asarray(b, dtype=float)
-        lib = _kernel()
-        if b.ndim == 1 and lib is not None:  # the native loop's own solve (same round-off)
-            b = np.ascontiguousarray(b)
-            x = np.empty(self.n)
-            lib.gk_solve(self.n, self.Le.ctypes.data, self.rp.ctypes.data, self.first.ctypes.data, self.perm.ctypes.data,
-                         self._work.ctypes.data, b.ctypes.data, x.ctypes.data)
-            return x
-        x = sla.cho_solve_banded((self.cb, True), b[self.perm])
-        out = np.empty_like(x)
-        out[self.perm] = x
-        return out
-
-    def inverse_band(self):
-        """The selected inverse: ``Zb[i, d] = (A^{-1})[i, i + d]`` in the renumbering, d <= kd.
-
-        Every entry of ``A^{-1}`` inside the band, by the Takahashi recurrence on the
-        factor (``n kd^2`` operations; native when a compiler is available).
-        """
-        n, kd = self.n, self.kd
-        Zb = np.zeros((n, kd + 1))
-        lib = _kernel()
-        if lib is not None:
-            lib.gk_selinv(n, kd, self.L.ctypes.data, Zb.ctypes.data)
-            return Zb
-        L = self.L
-        for i in range(n - 1, -1, -1):
-            m = min(kd, n - 1 - i)
-            Lii = 1.0 / L[i, kd]
-            if m:
-                Lc = np.array([L[i + a, kd - a] for a in range(1, m + 1)])
-                W = np.empty((m, m))
-                for a in range(m):
-                    for d in range(m):
-                        k, j = i + 1 + a, i + 1 + d
-                        W[a, d] = Zb[k, j - k] if k <= j else Zb[j, k - j]
-                Zb[i, 1:m + 1] = -(Lc @ W) / Lii
-                Zb[i, 0] = (1.0 / Lii - Lc @ Zb[i, 1:m + 1]) / Lii
-            else:
-                Zb[i, 0] = 1.0 / Lii**2
-        return Zb
-
-    def inverse_entries(self, rows, cols, Zb=None):
-        """Entries ``(A^{-1})[rows, cols]`` (original numbering) inside the band.
-
-        Parameters
-        ----------
-        rows, cols : ndarray of int
-            Index pairs (broadcast); every pair must lie within the renumbered band.
-        Zb : ndarray, optional
-            :meth:`inverse_band`, if already computed.
-        """
-        Zb = self.inverse_band() if Zb is None else Zb
-        i, j = self.iperm[np.asarray(rows)], self.iperm[np.asarray(cols)]
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        if np.any(hi - lo > self.kd):
-            raise ValueError("entry outside the band")
-        return Zb[lo, hi - lo]
-
-
 # ----------------------------------------------------------------------------------------
 # support maps: where the crane touches the structure
 # ----------------------------------------------------------------------------------------
@@ -1013,181 +758,6 @@ class DirectSupport:
         """Constant interpolation (the support translates rigidly)."""
         z = np.zeros_like(self._N)
         return self._N, z, z
-
-
-# ----------------------------------------------------------------------------------------
-# Newmark with a moving rank-3 block
-# ----------------------------------------------------------------------------------------
-class MovingNewmark:
-    """Newmark-beta for ``(M + U Vm) q'' + (C + U Vc) q' + (K + U Vk) q = F``.
-
-    ``U Vm`` etc. act on the DOFs of one support element at a time (``U = N^T``,
-    12 x 3). ``A0 = K + a0 M + a1 C`` is factored once; ``Z_e = A0^{-1} P_e`` is kept
-    for every element, and each step applies the Woodbury identity.
-
-    Parameters
-    ----------
-    M, C, K : sparse matrix, shape (n, n)
-        Constant mass [kg], damping [N s/m], stiffness [N/m] on the free DOFs.
-    dt : float
-        Time step [s].
-    dof_table : ndarray of int, shape (n_e, n_s)
-        Free DOF of each support coordinate of each element (-1 restrained).
-    beta, gamma : float
-        Newmark parameters (1/4, 1/2: constant average acceleration).
-    solver : {"auto", "banded", "dense"}
-        ``"banded"``: the banded Cholesky factor (:class:`BandedCholesky`) for every mesh
-        size, as the native step loop needs it. ``"dense"``: the explicit inverse of ``A0``
-        (SuperLU above :data:`DENSE_MAX` DOFs) and the NumPy loop, bit for bit the
-        arithmetic the golden trajectories were recorded with. ``"auto"``: dense up to
-        :data:`DENSE_MAX` free DOFs, banded above.
-    """
-
-    def __init__(self, M, C, K, dt, dof_table, beta=0.25, gamma=0.5, solver="auto"):
-        dt = check_positive("dt", dt, unit="s")
-        self.M, self.C, self.K = (sp.csr_matrix(X, dtype=float) for X in (M, C, K))
-        n = self.K.shape[0]
-        self.n = n
-        b, g = float(beta), float(gamma)
-        self.beta, self.gamma = b, g
-        self.a = (1 / (b * dt * dt), g / (b * dt), 1 / (b * dt), 1 / (2 * b) - 1, g / b - 1,
-                  0.5 * dt * (g / b - 2), dt * (1 - g), g * dt)
-        a0, a1 = self.a[:2]
-        A0 = (self.K + a0 * self.M + a1 * self.C).tocsr()
-        tab = np.asarray(dof_table, dtype=int)
-        self.idx = np.where(tab >= 0, tab, n)  # padded: restrained -> dummy slot n
-        self.mask = (tab >= 0).astype(float)
-        if solver not in ("auto", "banded", "dense"):
-            raise GantryError("unknown solver", field="solver", value=solver, expected="auto, banded or dense")
-        dense = solver == "dense" or (solver == "auto" and n <= DENSE_MAX)
-        self.chol = self._Ainv = None
-        if dense and n <= DENSE_MAX:
-            self._Ainv = np.linalg.inv(A0.toarray())
-            solve = self._Ainv.__matmul__
-        else:
-            try:  # one banded Cholesky factor for every mesh size (SuperLU if A0 is not SPD)
-                if dense:
-                    raise np.linalg.LinAlgError
-                self.chol = BandedCholesky(A0, groups=tab)
-                solve = self.chol.solve
-            except np.linalg.LinAlgError:
-                self._lu = spla.splu(A0.tocsc())
-                solve = self._lu.solve
-        self._solve = solve
-        n_e, n_s = tab.shape
-        store_z = self.chol is None or n_e * (n + 1) * n_s * 8 <= Z_MAX_BYTES or _kernel() is None
-        if store_z:
-            cols = np.zeros((n, n_e * n_s))
-            for e in range(n_e):
-                for j in range(n_s):
-                    if tab[e, j] >= 0:
-                        cols[tab[e, j], e * n_s + j] = 1.0
-            Zs = solve(cols).reshape(n, n_e, n_s)
-            Z = np.zeros((n_e, n + 1, n_s))
-            Z[:, :n] = Zs.transpose(1, 0, 2)
-            self.Z = Z
-            self.G = np.stack([Z[e][self.idx[e]] * self.mask[e][:, None] for e in range(n_e)])
-        else:
-            # no n x 12 block per element: G_e from the factor's selected inverse
-            self.Z = None
-            Zb = self.chol.inverse_band()
-            G = np.zeros((n_e, n_s, n_s))
-            for e in range(n_e):
-                ok = np.flatnonzero(tab[e] >= 0)
-                r = tab[e][ok]
-                G[e][np.ix_(ok, ok)] = self.chol.inverse_entries(r[:, None], r[None, :], Zb)
-            self.G = G
-        # padded operators for the coupled loop: vectors carry a dummy slot n (always 0)
-        # that restrained support DOFs map to, so gathers and scatters need no masks
-        pad = lambda X: sp.csr_matrix((X.tocoo().data, (X.tocoo().row, X.tocoo().col)), shape=(n + 1, n + 1))
-        # [M C] acting on the stacked (hm, hc); just M when there is no damping
-        self.undamped = self.C.nnz == 0 or not np.any(self.C.data)
-        self.S = pad(self.M) if self.undamped else sp.hstack([pad(self.M), pad(self.C)]).tocsr()
-        self.S.sort_indices()
-        self.AS = None
-        if self._Ainv is not None:
-            # the legacy dense path: A0^{-1} [M C] once, the effective load's constant part
-            # is one dense matvec per step
-            Ap = np.zeros((n + 1, n + 1))
-            Ap[:n, :n] = self._Ainv
-            self._Ap = Ap
-            self.AS = np.ascontiguousarray((self.S.T @ Ap.T).T)
-
-    def solve_padded(self, b):
-        """``A0^{-1} b`` on a padded vector (n + 1; the dummy slot of the result is 0)."""
-        if self.AS is not None:
-            return self._Ap @ b
-        y = np.zeros(self.n + 1)
-        y[:self.n] = self._solve(b[:self.n])
-        return y
-
-    def apply_z(self, e, c):
-        """``Z_e c = A0^{-1} P_e c`` (padded, n + 1) for element ``e``'s support load ``c``."""
-        if self.Z is not None:
-            return self.Z[e] @ c
-        b = np.zeros(self.n + 1)
-        np.add.at(b, self.idx[e], c)
-        return self.solve_padded(b)
-
-    def pad(self, v):
-        """``v`` (n,) with the dummy slot appended (a new array)."""
-        out = np.zeros(self.n + 1)
-        out[:self.n] = v
-        return out
-
-    def gather(self, v, e):
-        """Values of ``v`` (n,) at element ``e``'s support coordinates (0 at restrained)."""
-        return np.append(v, 0.0)[self.idx[e]]
-
-    def initial_acceleration(self, q, v, F, e, U, Vm, Vc, Vk):
-        """``q''_0`` from the equation of motion at t = 0 (thesis Eq. 61)."""
-        r = F - self.C @ v - self.K @ q
-        P = self._embed(e)
-        Mt = self.M + P @ sp.csr_matrix((U * self.mask[e][:, None]) @ Vm) @ P.T
-        r -= P @ ((U * self.mask[e][:, None]) @ (Vc @ self.gather(v, e) + Vk @ self.gather(q, e)))
-        return spla.spsolve(Mt.tocsc(), r)
-
-    def _embed(self, e):
-        rows = self.idx[e]
-        keep = rows < self.n
-        return sp.csr_matrix((np.ones(int(keep.sum())), (rows[keep], np.flatnonzero(keep))),
-                             shape=(self.n, self.idx.shape[1]))
-
-    def step(self, q, v, a, F, e, U, Vm, Vc, Vk):
-        """One step: returns ``(q, v, a)`` at t + dt.
-
-        Parameters
-        ----------
-        q, v, a : ndarray, shape (n,)
-            State at t [m, m/s, m/s^2].
-        F : ndarray, shape (n,)
-            Load at t + dt [N].
-        e : int
-            Support element at t + dt.
-        U : ndarray, shape (n_s, r)
-            Left factor of the moving blocks.
-        Vm, Vc, Vk : ndarray, shape (r, n_s)
-            Right factors: the element adds ``U Vm`` to M, ``U Vc`` to C, ``U Vk`` to K.
-        """
-        a0, a1, a2, a3, a4, a5, a6, a7 = self.a
-        hm = a0 * q + a2 * v + a3 * a
-        hc = a1 * q + a4 * v + a5 * a
-        b = F + self.M @ hm + self.C @ hc
-        idx, msk = self.idx[e], self.mask[e]
-        Um = U * msk[:, None]
-        bb = np.zeros(self.n + 1)
-        bb[:self.n] = b
-        np.add.at(bb, idx, Um @ (Vm @ np.append(hm, 0.0)[idx] + Vc @ np.append(hc, 0.0)[idx]))
-        y = self._solve(bb[:self.n])
-        B = Vk + a0 * Vm + a1 * Vc
-        ye = np.append(y, 0.0)[idx]
-        Ge = self.G[e]
-        cap = np.eye(B.shape[0]) + B @ (Ge @ Um)
-        corr = self.apply_z(e, Um @ np.linalg.solve(cap, B @ ye))[:self.n]
-        q1 = y - corr
-        a1_ = a0 * (q1 - q) - a2 * v - a3 * a
-        v1 = v + a6 * a + a7 * a1_
-        return q1, v1, a1_
 
 
 def stage_inputs(inputs, n_steps, dt):
@@ -1387,7 +957,8 @@ class CoupledSimulator:
         self.crane_model = build_crane_model(support.field, rigid_cable=rigid_cable, planar=planar,
                                              trolley=trolley)
         cm = self.crane_model
-        self.nm = MovingNewmark(M, C, K, self.dt, support.dofs, beta, gamma, solver=solver)
+        self.nm = MovingNewmark(M, C, K, self.dt, support.dofs, beta, gamma, solver=solver,
+                                z_max_bytes=Z_MAX_BYTES)
         self.n = self.nm.n
         self.F_ext = np.zeros(self.n) if F_ext is None else np.asarray(F_ext, dtype=float)
         self.p_crane = cm.pack_params(params, np.zeros(cm.field.n_params))[:len(params.as_vector())]
@@ -1882,7 +1453,15 @@ class CoupledStepper:
             # centrifugal term u'' x_dot^2) jumps there; one step across it
             # would cost an O(dt) error per crossing
             xb = hi[e] if o[ix] >= hi[e] else lo[e]
-            tau = dt * min(max((xb - xc[ix]) / (o[ix] - xc[ix]), 0.0), 1.0)
+            ixd = self.ixd
+
+            def advance(tau):
+                self.v_h[0] = tau
+                oa = fn(vin)
+                return float(oa[ix]), float(oa[ixd])
+
+            tau = crossing_time(xb, dt, float(xc[ix]), float(xc[ixd]), float(self.last[0]), advance,
+                                hi[e] - lo[e])
             self.v_h[0] = tau
             o = fn(vin)  # first part on element e (only the crane state is used)
             self.v_xc[:] = o[oc[0]:oc[1]]
@@ -2217,6 +1796,7 @@ class _NativeLoop:
         I[self._ie] = st.e
         I[self._ik] = st.k
         I[self._iloaded] = st.loaded
+        self.D[14] = st.last[0]  # x_T_ddot at the start (the crossing rule's prediction)
         a9, a1, a3, ar = self._addr
         if mode == "u":
             u9, u1, c3 = a9 + 72 * j0, a1 + 24 * j0, None
