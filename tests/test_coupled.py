@@ -368,3 +368,55 @@ def test_top_beam_refinement_converges_and_exercises_the_sparse_path():
     assert uy16 == pytest.approx(uy1, rel=1e-4)  # observed 3e-6
     assert r16["x_T"][-1] == pytest.approx(r1["x_T"][-1], abs=1e-3)
     assert np.abs(r16["theta"] - r1["theta"]).max() < 1e-3 * np.abs(r1["theta"]).max() + 1e-6
+
+
+# -- the node-crossing rule -------------------------------------------------------------
+def _cubic(x0, v0, a0, j):
+    return lambda t: (x0 + v0 * t + 0.5 * a0 * t * t + j * t**3 / 6.0, v0 + a0 * t + 0.5 * j * t * t)
+
+
+def test_crossing_time_is_exact_on_a_quadratic_path():
+    from gantryctl.coupled import crossing_time
+
+    x0, v0, a0, node = 0.3, 0.8, 1.5, 0.305
+    exact = (-v0 + math.sqrt(v0 * v0 + 2 * a0 * (node - x0))) / a0
+    assert crossing_time(node, 0.01, x0, v0, a0, _cubic(x0, v0, a0, 0.0), 1.0) == pytest.approx(exact, rel=1e-13)
+
+
+def test_crossing_time_converges_at_sixth_order_and_beats_linear_interpolation():
+    """A cubic path (jerk 40 m/s^3): the prediction is O(h^3) in time, the Newton step on
+    the integrated path squares it (observed rate ~6 in h); the linear interpolation between
+    the step's ends that the coupled pass used before is O(h^2)."""
+    from gantryctl.coupled import crossing_time
+
+    x0, v0, a0, j = 0.0, 0.5, 2.0, 40.0
+    path = _cubic(x0, v0, a0, j)
+    err_new, err_lin = [], []
+    for h in (0.02, 0.01, 0.005):
+        t_true = 0.6 * h
+        node = path(t_true)[0]
+        err_new.append(abs(crossing_time(node, h, x0, v0, a0, path, 1.0) - t_true))
+        x1 = path(h)[0]
+        err_lin.append(abs(h * (node - x0) / (x1 - x0) - t_true))
+    rate_new = np.log2(err_new[0] / err_new[1]), np.log2(err_new[1] / err_new[2])
+    rate_lin = np.log2(err_lin[0] / err_lin[1]), np.log2(err_lin[1] / err_lin[2])
+    assert min(rate_new) > 5.5, rate_new
+    assert max(abs(r - 2.0) for r in rate_lin) < 0.2, rate_lin
+    assert err_new[0] < 1e-3 * err_lin[0]
+
+
+def test_crossing_time_symbolic_equals_numeric():
+    """The one rule evaluates in CasADi too (the reduced plant's call) with the same value."""
+    import casadi as ca
+
+    from gantryctl.coupled import crossing_time
+
+    x0, v0, a0, j, h = 1.0, -0.7, 0.9, -3.0, 0.01
+    path = _cubic(x0, v0, a0, j)
+    node = path(0.37 * h)[0]
+    s = ca.SX.sym("s", 4)
+    tau = crossing_time(s[0], s[1], s[2], s[3], a0, lambda t: path(t), 2.0)
+    num = crossing_time(node, h, x0, v0, a0, path, 2.0)
+    assert float(ca.Function("f", [s], [tau])(ca.DM([node, h, x0, v0]))) == pytest.approx(num, rel=1e-13)
+    # at rest: no Newton step, no division by zero
+    assert crossing_time(0.5, h, 0.5, 0.0, 0.0, lambda t: (0.5, 0.0), 1.0) == h

@@ -53,8 +53,29 @@ DELIBERATE_CHANGES: dict = {
     },
 }
 
+_CROSSING = ("issue 8/10: one node-crossing rule (gantryctl.coupled.crossing_time: quadratic prediction + one Newton "
+            "step on the integrated path) replaces the coupled pass's linear interpolation between the step's ends. "
+            "This case's trolley crosses nodes at speed under a harmonic drive; the split time moves, the signals by "
+            "at most 8e-8 of their scale (theta 7.0e-8, x_ddot 4.5e-8, delta_dot 8.3e-8 at omega_factor=7.5), "
+            "three orders below the scheme's own dt error (2e-4 on theta at dt = 5 ms, docs/coupled.md).")
+DELIBERATE_CHANGES["scenario_case3_harmonic_coupled"] = {
+    "omega_factor=4.75/theta": _CROSSING,
+    "omega_factor=4.75/x_T_dot": _CROSSING,
+    "omega_factor=4.75/theta_dot": _CROSSING,
+    "omega_factor=4.75/delta_dot": _CROSSING,
+    "omega_factor=4.75/x_ddot": _CROSSING,
+    "omega_factor=7.5/theta": _CROSSING,
+    "omega_factor=7.5/x_T_dot": _CROSSING,
+    "omega_factor=7.5/theta_dot": _CROSSING,
+    "omega_factor=7.5/delta_dot": _CROSSING,
+    "omega_factor=7.5/x_ddot": _CROSSING,
+}
+
 #: Bound kept on each signal of DELIBERATE_CHANGES (relative to its scale), with the reason.
 ROUND_OFF_BOUND = {("scenario_case3_harmonic", "omega_factor=0.1/delta_dot"): 1e-7}
+#: the crossing rule's change stays this small (observed <= 8.3e-8 of the scale)
+ROUND_OFF_BOUND.update({("scenario_case3_harmonic_coupled", sg): 2e-7 for sg in DELIBERATE_CHANGES[
+    "scenario_case3_harmonic_coupled"]})
 
 FILES = sorted(p.stem for p in GOLDEN.glob("*.npz"))
 

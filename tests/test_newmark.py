@@ -164,3 +164,28 @@ def test_bad_run_inputs():
     with pytest.raises(GantryError) as exc:
         NewmarkSolver(sp.eye(2), sp.eye(2), sp.eye(3), NewmarkConstants(0.1), NO_MOVING)
     assert exc.value.field == "M"
+
+
+def test_native_schedule_loop_equals_the_numpy_loop():
+    """gk_newmark (C) and MovingNewmark's NumPy loop: one arithmetic, to round-off (1e-12 of the peak)."""
+    fem = assemble(load_model("thesis_frame").frame)
+    md = fem.free_index(fem.element_dofs[fem.frame.top_beam])
+    a, b, _ = rayleigh_damping(fem, 0.02)
+    s = NewmarkSolver(fem.Mff, a * fem.Mff + b * fem.Kff, fem.Kff, NewmarkConstants(0.005), md)
+    if s.nm._native_tables() is None:
+        pytest.skip("needs a C compiler")
+    rng = np.random.default_rng(3)
+    ns, r = 80, 3
+    elem = rng.integers(0, md.shape[0], size=ns + 1)
+    U = rng.normal(size=(ns + 1, 12, r))
+    Vm, Vc, Vk = (sc * rng.normal(size=(ns + 1, r, 12)) for sc in (20.0, 5e2, 1e5))
+    f = 1e3 * rng.normal(size=(ns + 1, 12))
+
+    def sched(k0, k1):
+        return MovingChunk(elem=elem[k0:k1], f=f[k0:k1], U=U[k0:k1], Vm=Vm[k0:k1], Vc=Vc[k0:k1], Vk=Vk[k0:k1])
+
+    out = np.arange(fem.n_free)
+    native = s.run(ns, sched, out_dofs=out)
+    s.nm._nt = None  # the NumPy loop
+    numpy_ = s.run(ns, sched, out_dofs=out)
+    assert np.abs(native.out - numpy_.out).max() <= 1e-12 * np.abs(numpy_.out).max()
