@@ -8,7 +8,9 @@ payload. Baseline: OpenSeesPy's *moving-force-only* transient on the same mesh a
 for a trolley crossing the frame, with none of the crane dynamics.
 
 Also timed: the same crane on a rigid frame (monolithic RK4 rolled inside CasADi) and the
-thesis' single-pass coupling. Each round runs the three gantryctl variants and then
+thesis' single-pass coupling; ``run_crane`` (``CoupledSimulator.run``) and ``FECrane.run``
+both step in the native loop (banded Cholesky). ``crane_step_breakdown`` splits one step
+into its parts. Each round runs the three gantryctl variants and then
 OpenSees (A1 A2 A3 B, A1 A2 A3 B, ...); the speed-ups are the per-round ratios.
 """
 
@@ -87,7 +89,7 @@ def crane_case3(settings):
     fns = {key: make(*key) for key in keys}
     fns.update({(c, "native"): make_native(c) for c in ("corrected", "thesis")})
     times = paired_many(fns, ops, reps)
-    labels = {"full": "case III full FE, {c} (legacy NumPy loop, dense inverse)",
+    labels = {"full": "case III full FE, {c} (run_crane: CoupledSimulator.run, native loop)",
               "rigid": "case III rigid frame (CasADi RK4)",
               "native": "case III full FE, {c} (native step loop, banded Cholesky)"}
     for (coupling, flex), pt in times.items():
@@ -98,6 +100,91 @@ def crane_case3(settings):
             "notes": f"{1e6 * pt[0] / steps:.0f} us/step; max |theta| {np.degrees(np.abs(r['theta']).max()):.2f} deg; "
                      f"x_T end {r['x_T'][-1]:.2f} m",
         })
+    return rows
+
+
+@register("crane_step_breakdown", "case III native coupled step split into its parts (thread CPU, back to back)")
+def crane_step_breakdown(settings):
+    """Rows: microseconds of each part of one native case-III step, 306 DOFs, corrected coupling.
+
+    Thread CPU time (steadier than wall time on a shared machine), parts timed back to back
+    in this process: the compiled crane call (both passes fused) and one banded solve,
+    each called 20 000 times through ctypes (one ctypes call, ~0.6 us, included); the
+    native C loop alone (``_NativeLoop.run``) and the whole ``FECrane.run`` (the C loop
+    plus the Python that samples the drive and streams the record), per step of the
+    8000-step bang-bang run. The remainder of the C loop is the O(n) vector work (history
+    terms, ``[M C]`` product, ``q1 = y0 + Z_e c``, commit, record, guards).
+    """
+    import gantryctl.coupled as cpl
+    from gantryctl import FECrane, Initial
+
+    fem = assemble(thesis_frame(1))
+    sim = FECrane(fem, CRANE, DT, coupling="corrected")
+    steps = 1000 if settings.quick else STEPS
+    reps = max(1, min(settings.repeats, 5))
+    acc = [0.0]
+    orig = cpl._NativeLoop.run
+
+    def timed(self, m, mode, j0=0):
+        t0 = time.thread_time()
+        r = orig(self, m, mode, j0)
+        acc[0] += time.thread_time() - t0
+        return r
+
+    def best(fn, n):
+        out = []
+        for _ in range(reps):
+            t0 = time.thread_time()
+            fn()
+            out.append((time.thread_time() - t0) / n)
+        return min(out)
+
+    sim.run(Initial(x_T=X0), steps * DT, inputs=DRIVE)  # compile, warm
+    cpl._NativeLoop.run = timed
+    try:
+        loop, whole = [], []
+        for _ in range(reps):
+            acc[0] = 0.0
+            t0 = time.thread_time()
+            sim.run(Initial(x_T=X0), steps * DT, inputs=DRIVE)
+            whole.append((time.thread_time() - t0) / steps)
+            loop.append(acc[0] / steps)
+    finally:
+        cpl._NativeLoop.run = orig
+    st = sim.initial_state(Initial(x_T=X0)).frame
+    st.step(1, np.zeros(9), np.zeros(3))  # fills the pass's input buffer with a real state
+    fused, n_calls = st.fused, 20000
+    ch = sim.sim.nm.chol
+    lib = cpl._kernel()
+    b = np.random.default_rng(0).normal(size=ch.n)
+    x = np.empty(ch.n)
+    args = (ch.n, ch.Le.ctypes.data, ch.rp.ctypes.data, ch.first.ctypes.data, ch.perm.ctypes.data,
+            ch._work.ctypes.data, b.ctypes.data, x.ctypes.data)
+
+    def calls():
+        v = fused.inbuf
+        for _ in range(n_calls):
+            fused(v)
+
+    def solves():
+        for _ in range(n_calls):
+            lib.gk_solve(*args)
+
+    t_pass, t_solve = best(calls, n_calls), best(solves, n_calls)
+    t_loop, t_whole = min(loop), min(whole)
+    n_ins = sim.sim._pass_funs[1].n_instructions()
+    rows = [
+        {"case": "compiled crane call (2 passes fused)", "dofs": fem.n_free, "time_s": t_pass,
+         "notes": f"{1e6 * t_pass:.2f} us/call; {n_ins} CasADi instructions; flags {' '.join(cpl.PASS_FLAGS)}"},
+        {"case": "banded solve", "dofs": fem.n_free, "time_s": t_solve,
+         "notes": f"{1e6 * t_solve:.2f} us/solve; {ch.Le.size} factor entries, kd {ch.kd}"},
+        {"case": "rest of the C loop (vector work)", "dofs": fem.n_free, "time_s": t_loop - t_pass - t_solve,
+         "notes": f"{1e6 * (t_loop - t_pass - t_solve):.2f} us/step"},
+        {"case": "native C loop (one step)", "dofs": fem.n_free, "time_s": t_loop,
+         "notes": f"{1e6 * t_loop:.2f} us/step (thread CPU, min of {reps})"},
+        {"case": "FECrane.run (one step, C loop + Python)", "dofs": fem.n_free, "time_s": t_whole,
+         "notes": f"{1e6 * t_whole:.2f} us/step; Python {1e6 * (t_whole - t_loop):.2f} us/step"},
+    ]
     return rows
 
 
