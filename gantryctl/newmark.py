@@ -559,7 +559,7 @@ class BandedCholesky:
             lib.gk_solve(self.n, self.Le.ctypes.data, self.rp.ctypes.data, self.first.ctypes.data, self.perm.ctypes.data,
                          self._work.ctypes.data, b.ctypes.data, x.ctypes.data)
             return x
-        x = sla.cho_solve_banded((self.cb, True), b[self.perm])
+        x = sla.cho_solve_banded((self.cb, True), b[self.perm], check_finite=False)
         out = np.empty_like(x)
         out[self.perm] = x
         return out
