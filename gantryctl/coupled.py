@@ -228,13 +228,7 @@ static void apply_z(void** P, ci* I, int e, const double* c, double* q1) {
     int n = (int)I[I_N], n1 = n + 1, ns = (int)I[I_NS], r, j;
     const double* y0 = (const double*)P[P_Y0];
     if (I[I_HASZ]) {
-        const double* Z = (const double*)P[P_Z] + (size_t)e * n1 * ns;
-        for (r = 0; r < n1; r++) {
-            const double* Zr = Z + (size_t)r * ns;
-            double s = 0.0;
-            for (j = 0; j < ns; j++) s += Zr[j] * c[j];
-            q1[r] = y0[r] + s;
-        }
+        zc_rows(n1, ns, (const double*)P[P_Z] + (size_t)e * n1 * ns, c, y0, q1);
     } else {
         double* b = (double*)P[P_B];
         const int* idx = (const int*)P[P_IDX] + (size_t)e * ns;
@@ -330,12 +324,7 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
         }
         /* [M C] (hm; hc): hm and hc are one array (hc = hm + n1), so a column index of S
            is an index into it */
-        for (i = 0; i < n1; i++) {
-            double s = 0.0;
-            int p;
-            for (p = Sp[i]; p < Sp[i + 1]; p++) s += Sx[p] * hm[Si[p]];
-            b[i] = F[i] + s;
-        }
+        csr_affine(n1, Sp, Si, Sx, hm, F, b);
         band_solve(n, (const double*)P[P_L], (const ci*)P[P_RP], (const int*)P[P_FIRST], (const int*)P[P_PERM],
                    (double*)P[P_WORK], b, y0, 0);
         y0[n] = 0.0;
@@ -361,32 +350,16 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
             it = (int)I[I_PASSES] - 1;
         }
         for (j = 0; j < nxc; j++) xc1[j] = o[oc0 + j];
-        /* commit, fused with q1 = y0 + Z_e c (stored Z_e) and the finiteness sum */
-        if (I[I_HASZ]) {
-            const double* Z = (const double*)P[P_Z] + (size_t)e1 * n1 * ns;
-            const double* c = o + oc3;
-            for (i = 0; i < n1; i++) {
-                const double* Zr = Z + (size_t)i * ns;
-                double s = 0.0, q1i, an_;
-                for (j = 0; j < ns; j++) s += Zr[j] * c[j];
-                q1i = y0[i] + s;
-                an_ = a0 * q1i - hm[i];
-                v[i] += a6 * a[i];
-                v[i] += a7 * an_;
-                q[i] = q1i;
-                a[i] = an_;
-                fin += q1i * 0.0;
-            }
-        } else {
-            apply_z(P, I, e1, o + oc3, q1);
-            for (i = 0; i < n1; i++) {
-                double an_ = a0 * q1[i] - hm[i];
-                v[i] += a6 * a[i];
-                v[i] += a7 * an_;
-                q[i] = q1[i];
-                a[i] = an_;
-                fin += q1[i] * 0.0;
-            }
+        /* q1 = y0 + Z_e c (four rows at a time), then the commit with the finiteness sum */
+        if (I[I_HASZ]) zc_rows(n1, ns, (const double*)P[P_Z] + (size_t)e1 * n1 * ns, o + oc3, y0, q1);
+        else apply_z(P, I, e1, o + oc3, q1);
+        for (i = 0; i < n1; i++) {
+            double an_ = a0 * q1[i] - hm[i];
+            v[i] += a6 * a[i];
+            v[i] += a7 * an_;
+            q[i] = q1[i];
+            a[i] = an_;
+            fin += q1[i] * 0.0;
         }
         q[n] = v[n] = a[n] = an[n] = 0.0;
         for (j = 0; j < nxc; j++) xc[j] = xc1[j];

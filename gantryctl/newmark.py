@@ -139,6 +139,68 @@ static void band_solve(int n, const double* restrict Le, const ci* restrict rp, 
     for (i = 0; i < n; i++) x[perm[i]] = w[i];
 }
 
+/* b[i] = F[i] + sum_p Sx[p] h[Si[p]] (CSR rows 0..nr-1). Four rows at a time, each summed in
+   its own order: the arithmetic of one row at a time, with four independent add chains. */
+static void csr_affine(int nr, const int* restrict Sp, const int* restrict Si, const double* restrict Sx,
+                       const double* restrict h, const double* restrict F, double* restrict b) {
+    int i = 0, p, t;
+    for (; i + 3 < nr; i += 4) {
+        int p0 = Sp[i], p1 = Sp[i + 1], p2 = Sp[i + 2], p3 = Sp[i + 3], m;
+        const int e0 = Sp[i + 1], e1 = Sp[i + 2], e2 = Sp[i + 3], e3 = Sp[i + 4];
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        m = e0 - p0;
+        if (e1 - p1 < m) m = e1 - p1;
+        if (e2 - p2 < m) m = e2 - p2;
+        if (e3 - p3 < m) m = e3 - p3;
+        for (t = 0; t < m; t++) {
+            s0 += Sx[p0 + t] * h[Si[p0 + t]];
+            s1 += Sx[p1 + t] * h[Si[p1 + t]];
+            s2 += Sx[p2 + t] * h[Si[p2 + t]];
+            s3 += Sx[p3 + t] * h[Si[p3 + t]];
+        }
+        for (p = p0 + m; p < e0; p++) s0 += Sx[p] * h[Si[p]];
+        for (p = p1 + m; p < e1; p++) s1 += Sx[p] * h[Si[p]];
+        for (p = p2 + m; p < e2; p++) s2 += Sx[p] * h[Si[p]];
+        for (p = p3 + m; p < e3; p++) s3 += Sx[p] * h[Si[p]];
+        b[i] = F[i] + s0;
+        b[i + 1] = F[i + 1] + s1;
+        b[i + 2] = F[i + 2] + s2;
+        b[i + 3] = F[i + 3] + s3;
+    }
+    for (; i < nr; i++) {
+        double s0 = 0.0;
+        for (p = Sp[i]; p < Sp[i + 1]; p++) s0 += Sx[p] * h[Si[p]];
+        b[i] = F[i] + s0;
+    }
+}
+
+/* q1[i] = y0[i] + sum_j Z[i][j] c[j] (rows 0..nr-1 of a row-major nr x ns block), four rows at
+   a time, each row summed in order (the arithmetic of one row at a time) */
+static void zc_rows(int nr, int ns, const double* restrict Z, const double* restrict c, const double* restrict y0,
+                    double* restrict q1) {
+    int i = 0, j;
+    for (; i + 3 < nr; i += 4) {
+        const double *Z0 = Z + (size_t)i * ns, *Z1 = Z0 + ns, *Z2 = Z1 + ns, *Z3 = Z2 + ns;
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        for (j = 0; j < ns; j++) {
+            s0 += Z0[j] * c[j];
+            s1 += Z1[j] * c[j];
+            s2 += Z2[j] * c[j];
+            s3 += Z3[j] * c[j];
+        }
+        q1[i] = y0[i] + s0;
+        q1[i + 1] = y0[i + 1] + s1;
+        q1[i + 2] = y0[i + 2] + s2;
+        q1[i + 3] = y0[i + 3] + s3;
+    }
+    for (; i < nr; i++) {
+        const double* Zr = Z + (size_t)i * ns;
+        double s0 = 0.0;
+        for (j = 0; j < ns; j++) s0 += Zr[j] * c[j];
+        q1[i] = y0[i] + s0;
+    }
+}
+
 /* selected inverse: Zb[i*(kd+1) + d] = (A^-1)[i][i+d] (permuted numbering) for d <= kd */
 int gk_selinv(int n, int kd, const double* L, double* Zb) {
     int i, a, d;
@@ -215,12 +277,7 @@ int gk_newmark(void** T, const ci* J, const double* D, int m, const int* elem, c
             hm[i] = a0 * q[i] + a2 * v[i] + a3 * a[i];
             hc[i] = a1 * q[i] + a4 * v[i] + a5 * a[i];
         }
-        for (i = 0; i < n1; i++) {
-            double s = 0.0;
-            int p;
-            for (p = Sp[i]; p < Sp[i + 1]; p++) s += Sx[p] * hm[Si[p]];
-            b[i] = F[i] + s;
-        }
+        csr_affine(n1, Sp, Si, Sx, hm, F, b);
         band_solve(n, Le, rp, first, perm, work, b, y0, 0);
         y0[n] = 0.0;
         if (M3) {
@@ -236,13 +293,7 @@ int gk_newmark(void** T, const ci* J, const double* D, int m, const int* elem, c
             for (i = 0; i < ns; i++) c[i] = fk[(size_t)k * ns + i];
         }
         if (hasz) {
-            const double* Z = Zs + (size_t)e * n1 * ns;
-            for (i = 0; i < n1; i++) {
-                const double* Zr = Z + (size_t)i * ns;
-                double s = 0.0;
-                for (j = 0; j < ns; j++) s += Zr[j] * c[j];
-                q1[i] = y0[i] + s;
-            }
+            zc_rows(n1, ns, Zs + (size_t)e * n1 * ns, c, y0, q1);
         } else {
             int start = n;
             for (i = 0; i < n1; i++) b[i] = 0.0;
