@@ -33,6 +33,7 @@ import numpy as np
 
 from .eom import CRANE_PARAM_NAMES, CraneParams, build_crane_model, element_field, static_stretch
 from .basis import ModalBasis, _count, modal_basis  # noqa: F401 (modal_basis re-exported)
+from .coupled import crossing_time as one_crossing_rule, first_root
 from .errors import GantryError, SimulationError, check_positive
 from .integrate import rk_step, tableau
 
@@ -348,20 +349,17 @@ class _Core:
                 thr = 1e-9 * h
 
                 def crossing_time(xl, xr, L, acc):
-                    tr = ca.if_else(xr < xb1 - 1e-9 * L, _first_root(0.5 * acc, v, xT - xr, thr), ca.inf)
-                    tl = ca.if_else(xl > xa0 + 1e-9 * L, _first_root(0.5 * acc, v, xT - xl, thr), ca.inf)
+                    tr = ca.if_else(xr < xb1 - 1e-9 * L, first_root(0.5 * acc, v, xT - xr, thr), ca.inf)
+                    tl = ca.if_else(xl > xa0 + 1e-9 * L, first_root(0.5 * acc, v, xT - xl, thr), ca.inf)
                     return tr, tl
 
                 tr, tl = crossing_time(xl, xr, L, acc)
-                tau = ca.fmin(tr, tl)
                 node = ca.if_else(tr <= tl, xr, xl)
                 pos = ca.if_else(tr <= tl, xr + 1e-9 * L, xl - 1e-9 * L)
-                ta = ca.fmin(tau, h)
-                # one Newton correction of the crossing time on the integrated trajectory
-                xa = rk(x, ta, lambda xi: fe(xi, u, p, g0s), k1s)
-                va = xa[self.n_q]
-                ta = ca.if_else(ca.fabs(va) * h > 1e-12 * L,
-                                ca.fmin(ca.fmax(ta - (xa[0] - node) / va, 0.0), h), ta)
+                # the one crossing rule (coupled.crossing_time): the quadratic prediction
+                # refined by one Newton step on the integrated trajectory
+                ta = one_crossing_rule(node, h, xT, v, acc, lambda tau: (lambda xa: (xa[0], xa[self.n_q]))(
+                    rk(x, tau, lambda xi: fe(xi, u, p, g0s), k1s)), L)
                 xa = rk(x, ta, lambda xi: fe(xi, u, p, g0s), k1s)
                 g1 = gat(pos, p)
                 xb = rk(xa, h - ta, lambda xi: fe(xi, u, p, g1))
@@ -469,19 +467,6 @@ class _Core:
 INTEGRATION_METHODS = ("rk4", "dop853")
 # stability limits on the imaginary axis, |R(i y)| <= 1 for y below (computed from the tableaus)
 _STABILITY = {"rk4": 2.82, "dop853": 5.95}
-
-
-def _first_root(a, b, c, thr):
-    """Smallest root > thr of ``a t^2 + b t + c`` (``inf`` if none); MX, branch-free."""
-    sgn = ca.if_else(b >= 0, 1.0, -1.0)
-    disc = b * b - 4.0 * a * c
-    q = -0.5 * (b + sgn * ca.sqrt(ca.fmax(disc, 0.0)))
-    ok = disc >= 0
-
-    def valid(r):
-        return ca.if_else(ok * (r > thr), r, ca.inf)
-
-    return ca.fmin(valid(q / a), valid(c / q))
 
 
 def _tableau(method):
