@@ -40,7 +40,6 @@ import shutil
 import subprocess
 import tempfile
 import threading
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
