@@ -215,28 +215,31 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     else:
         sim = FECrane(fem, crane, dt, drive=law, flexibility=flexibility, damping=damping, coupling=coupling,
                       planar=planar, nodes=nodes, compile=compile, solver=solver)
-        res = sim.run(_static_start(sim, initial, drive(0.0)), t_end, inputs=drive)
-        cs = sim.sim
-        xc0 = crane_state(sim.state_names, crane, initial, rigid_cable)
-        q_st = cs.static_state(xs, xc0, np.array([drive(0.0), 0.0, 0.0]))
+        u0 = np.array([drive(0.0), 0.0, 0.0])
+        # the deflection under the crane at rest in its initial state, swung cable included
+        q_st = sim.sim.static_state(xs, crane_state(sim.state_names, crane, initial, rigid_cable), u0)
+        res = sim.run(_static_start(sim, initial, u0, q_st), t_end, inputs=drive)
         cp_free = fem.free_index([fem.dof(fr.cp_node, d) for d in ("ux", "uy", "uz")])
         info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in cp_free]
     res.info.update(info)
     return res
 
 
-def _static_start(sim, initial, u0):
+def _static_start(sim, initial, u0, q_static):
     """The full-FE simulator's start with the frame deflected under the crane at rest and
-    the drive's value at t = 0 (``frame = "static"`` / ``"static_vertical"``; the deflection
-    cases I/III have always started from), or undeformed (``"rest"``)."""
+    the drive's value ``u0`` at t = 0 (``frame = "static"``: ``q_static``, the crane as it
+    starts; ``"static_vertical"``: the payload hanging), the deflection cases I/III have
+    always started from; or undeformed (``"rest"``)."""
     if initial.frame == "rest":
         return initial
     cs = sim.sim
-    u = np.array([float(u0), 0.0, 0.0])
-    hang = initial if initial.frame == "static" else dataclasses.replace(initial, theta=0.0, phi=0.0)
     xc = crane_state(sim.state_names, sim.crane, initial, sim.rigid_cable)
-    q0 = cs.static_state(initial.x_T, crane_state(sim.state_names, sim.crane, hang, sim.rigid_cable), u)
-    st = cs.start(xc, u, q0=q0)
+    if initial.frame == "static":
+        q0 = q_static
+    else:
+        hang = dataclasses.replace(initial, theta=0.0, phi=0.0)
+        q0 = cs.static_state(initial.x_T, crane_state(sim.state_names, sim.crane, hang, sim.rigid_cable), u0)
+    st = cs.start(xc, u0, q0=q0)
     return SimState(0.0, st.xc.copy(), frame=st)
 
 
