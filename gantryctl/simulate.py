@@ -35,10 +35,6 @@ from .newmark import MovingChunk, NewmarkConstants, NewmarkSolver, rayleigh_damp
 from .params import DOF_NAMES, Frame
 from .result import SimulationResult
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "moving_load_output_names",

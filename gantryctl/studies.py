@@ -49,10 +49,6 @@ from .fe.assemble import FEModel, assemble
 from .fe.element import shape_functions
 from .io import load_model, models_dir, read_toml
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "Study",
