@@ -97,6 +97,10 @@ class FixedTrolley:
         """Drive input at time ``t`` [s]: 0 m/s^2."""
         return 0.0
 
+    def values(self, t):
+        """The input at many times at once (``t`` an array [s]): zeros [m/s^2]."""
+        return np.zeros(np.shape(t))
+
     def initial(self, x0):
         """Initial position [m] and speed [m/s]."""
         return x0, 0.0
@@ -153,6 +157,11 @@ class BangBang:
             return -self.force
         return 0.0
 
+    def values(self, t):
+        """The force at many times at once (``t`` an array [s]) [N]; equal to calling it at each."""
+        t = np.asarray(t, float)
+        return np.where(t < self.t1, self.force, np.where(t < 2.0 * self.t1, -self.force, 0.0))
+
     def initial(self, x0):
         """Initial position [m] and speed [m/s]."""
         return x0, 0.0
@@ -190,6 +199,13 @@ class Harmonic:
         """Drive force at time ``t`` [s] in [N]."""
         return self.force * math.sin(self.omega * t) if t < self.t_off else 0.0
 
+    def values(self, t):
+        """The force at many times at once (``t`` an array [s]) [N]; equal to calling it at each
+        (``math.sin`` per value: NumPy's vector sine may differ in the last bit)."""
+        t = np.asarray(t, float)
+        w, F, off = self.omega, self.force, self.t_off
+        return np.array([F * math.sin(w * x) if x < off else 0.0 for x in t.ravel().tolist()]).reshape(t.shape)
+
     def initial(self, x0):
         """Initial position [m] and speed [m/s]."""
         return x0, 0.0
@@ -224,6 +240,10 @@ class SampledForce:
     def __call__(self, t):
         """Drive force at time ``t`` [s] in [N]."""
         return float(np.interp(t, self.t, self.f, left=0.0, right=0.0))
+
+    def values(self, t):
+        """The force at many times at once (``t`` an array [s]) [N]."""
+        return np.interp(np.asarray(t, float), self.t, self.f, left=0.0, right=0.0)
 
     def initial(self, x0):
         """Initial position [m] and speed [m/s]."""

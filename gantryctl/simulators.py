@@ -456,40 +456,48 @@ class _Truncated(Exception):
 class _Recorder:
     """The record of every ``every``-th grid state, streamed: memory grows with the
     recorded samples only (a row is the state at ``t_k+1`` and the command held over
-    ``[t_k, t_k+1)``)."""
+    ``[t_k, t_k+1)``). Blocks of rows are taken apart with array indexing, not row by row."""
 
     def __init__(self, sim, every):
         self.sim, self.every = sim, every
-        self.rows, self.left, self.held = [], [], []
+        self.blocks, self.left, self.held = [], [], []
         self.count = 0
         self.pending = False
 
     def start(self, state):
-        self.rows = [self.sim._row(state)[:-1]]
-        self.left, self.held = [None], []
+        self.blocks = [np.asarray(self.sim._row(state)[:-1], dtype=float)[None, :]]
+        self.left, self.held = [np.array([np.nan])], []  # the start's left command: the first held one
         self.pending = True
         return state
 
     def add(self, rows):
-        every = self.every
-        for r in rows:
-            self.count += 1
-            c = float(r[-1])
-            if self.pending:  # the command held from the last recorded time on
-                self.held.append(c)
-                self.pending = False
-                if self.left[0] is None:
-                    self.left[0] = c
-            if self.count % every == 0:
-                self.rows.append(np.array(r[:-1]))
-                self.left.append(c)  # outputs at t_k: the command of the step that ended there
-                self.pending = True
+        R = np.asarray(rows, dtype=float)
+        if R.size == 0:
+            return
+        R = R.reshape(-1, R.shape[-1])
+        n = R.shape[0]
+        c = R[:, -1]
+        if self.pending:  # the command held from the last recorded time on
+            self.held.append(c[:1].copy())
+            if np.isnan(self.left[0][0]):
+                self.left[0] = c[:1].copy()
+        rec = np.flatnonzero((np.arange(self.count + 1, self.count + n + 1) % self.every) == 0)
+        self.count += n
+        if rec.size:
+            self.blocks.append(R[rec, :-1])
+            self.left.append(c[rec])  # outputs at t_k: the command of the step that ended there
+            nxt = rec + 1
+            self.held.append(c[nxt[nxt < n]])
+            self.pending = bool(nxt[-1] >= n)
+        else:
+            self.pending = False
 
     def result(self, info, energy):
         sim = self.sim
-        R = np.array(self.rows)
-        left = np.array([0.0 if v is None else v for v in self.left])
-        held = np.array(self.held + ([left[-1]] if self.pending else []))
+        R = np.concatenate(self.blocks)
+        left = np.concatenate(self.left)
+        left[np.isnan(left)] = 0.0
+        held = np.concatenate(self.held + ([left[-1:]] if self.pending else []))
         time = np.arange(R.shape[0]) * sim.dt * self.every
         outputs, out_names = sim._outputs(R, left, energy)
         X = R[:, :len(sim.state_names)]
@@ -541,6 +549,21 @@ def _open_loop(inputs, sim):
                               expected="finite values")
         return v
 
+    values = getattr(inputs, "values", None)
+    if callable(values):  # a drive that evaluates many times at once (drives.BangBang, ...)
+        def vector(t):
+            v = np.asarray(values(t), dtype=float)
+            if v.shape != np.shape(t):
+                raise GantryError("inputs.values(t) must return one value per time", field="inputs",
+                                  value=v.shape, expected=str(np.shape(t)))
+            bad = np.flatnonzero(~np.isfinite(v.ravel()))
+            if bad.size:
+                i = int(bad[0])
+                raise GantryError("the input is not finite", field="inputs",
+                                  value=f"{v.ravel()[i]} at t = {np.ravel(t)[i]:.6g} s", expected="finite values")
+            return v
+
+        fn.vector = vector
     return fn
 
 
@@ -548,6 +571,9 @@ def _stage_values(fn, t0, n, h):
     """Commands at the RK4 stage times of ``n`` steps from ``t0``: one-sided at the ends."""
     eps = _EPS * h
     t = t0 + np.arange(n) * h
+    vector = getattr(fn, "vector", None)
+    if vector is not None:  # one call for every stage of the segment (no Python per step)
+        return vector(np.stack([t + eps, t + 0.5 * h, t + h - eps]))
     return np.array([[fn(a), fn(b), fn(c)] for a, b, c in zip((t + eps).tolist(), (t + 0.5 * h).tolist(),
                                                               (t + h - eps).tolist())]).T
 
