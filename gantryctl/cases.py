@@ -25,7 +25,6 @@ live in :mod:`gantryctl.drives`, the scenario tables in :mod:`gantryctl.crane_sc
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -42,7 +41,7 @@ from .fe.assemble import FEModel, assemble, modal_analysis, rayleigh_coefficient
 from .fe.element import shape_functions
 from .params import FRAME_STARTS, Drive, Initial
 from .result import SimulationResult
-from .simulators import FECrane, RigidCrane, SimState, crane_state
+from .simulators import FECrane, RigidCrane, crane_state
 
 __all__ = [
     "FLEXIBILITIES",
@@ -215,32 +214,18 @@ def run_crane(frame, crane: CraneParams, *, drive=None, x0=None, theta0=0.0, phi
     else:
         sim = FECrane(fem, crane, dt, drive=law, flexibility=flexibility, damping=damping, coupling=coupling,
                       planar=planar, nodes=nodes, compile=compile, solver=solver)
-        u0 = np.array([drive(0.0), 0.0, 0.0])
-        # the deflection under the crane at rest in its initial state, swung cable included
-        q_st = sim.sim.static_state(xs, crane_state(sim.state_names, crane, initial, rigid_cable), u0)
-        res = sim.run(_static_start(sim, initial, u0, q_st), t_end, inputs=drive)
+        # the frame in equilibrium with the crane and the drive's value at t = 0
+        start = sim.initial_state(initial, u0=drive(0.0))
+        if initial.frame == "static":
+            q_st = start.frame.X[0, :sim.sim.n].copy()
+        else:  # the static deflection behind the DAF: under the crane at rest in its initial state
+            q_st = sim.sim.static_state(xs, crane_state(sim.state_names, crane, initial, rigid_cable),
+                                        np.array([drive(0.0), 0.0, 0.0]))
+        res = sim.run(start, t_end, inputs=drive)
         cp_free = fem.free_index([fem.dof(fr.cp_node, d) for d in ("ux", "uy", "uz")])
         info["static_cp"] = [float(q_st[i]) if i >= 0 else 0.0 for i in cp_free]
     res.info.update(info)
     return res
-
-
-def _static_start(sim, initial, u0, q_static):
-    """The full-FE simulator's start with the frame deflected under the crane at rest and
-    the drive's value ``u0`` at t = 0 (``frame = "static"``: ``q_static``, the crane as it
-    starts; ``"static_vertical"``: the payload hanging), the deflection cases I/III have
-    always started from; or undeformed (``"rest"``)."""
-    if initial.frame == "rest":
-        return initial
-    cs = sim.sim
-    xc = crane_state(sim.state_names, sim.crane, initial, sim.rigid_cable)
-    if initial.frame == "static":
-        q0 = q_static
-    else:
-        hang = dataclasses.replace(initial, theta=0.0, phi=0.0)
-        q0 = cs.static_state(initial.x_T, crane_state(sim.state_names, sim.crane, hang, sim.rigid_cable), u0)
-    st = cs.start(xc, u0, q0=q0)
-    return SimState(0.0, st.xc.copy(), frame=st)
 
 
 def run_crane_specs(specs, *, progress=None):

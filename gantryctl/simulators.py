@@ -1152,8 +1152,13 @@ class FECrane(Simulator):
             raise GantryError("the full-FE simulator needs a sample time that is a multiple of dt",
                               field="sample_time", value=Ts, expected=f"k * {self.dt} s (k = 1, 2, ...)")
 
-    def initial_state(self, initial: Initial):
+    def initial_state(self, initial: Initial, u0=0.0):
         """Crane state of ``initial`` with the frame deflected as ``initial.frame`` says.
+
+        The one start convention of the full-FE crane: the frame is in static equilibrium
+        with the crane as it starts and the drive command ``u0`` acting (0: at rest before
+        any input; :func:`gantryctl.cases.run_crane` passes its drive's value at t = 0,
+        the deflection cases I/III start from).
 
         Parameters
         ----------
@@ -1161,6 +1166,9 @@ class FECrane(Simulator):
             Trolley position, swing, stretch and frame start (``"static"``: deflected
             under the swung payload at rest, the thesis' start; ``"static_vertical"``:
             under the hanging payload; ``"rest"``: undeformed).
+        u0 : float, optional
+            Drive command at t = 0 the frame is in equilibrium with [N, m/s^2 or m/s, by
+            the drive kind].
 
         Returns
         -------
@@ -1172,7 +1180,13 @@ class FECrane(Simulator):
         if self.drive.kind == "force":  # a free trolley: the step must resolve the swing
             check_swing_step(self.crane, self.dt, initial.theta, initial.phi)
         xc = crane_state(self.state_names, self.crane, initial, self.rigid_cable)
-        u0 = np.zeros(3)
+        try:
+            c0 = float(u0)
+        except (TypeError, ValueError):
+            raise GantryError("must be a number", field="u0", value=u0, expected="the drive command at t = 0") from None
+        if not math.isfinite(c0):
+            raise GantryError("must be finite", field="u0", value=u0, expected="the drive command at t = 0")
+        u0 = np.array([c0, 0.0, 0.0])
         if initial.frame == "rest":
             q0 = np.zeros(self.sim.n)
         elif initial.frame == "static_vertical":
