@@ -1,20 +1,29 @@
-"""Sweep executors: a 1000-run closed-loop sweep on 1 and 2 local processes and on Dask.
+"""Sweep executors: per-run cost on Dask vs local processes, scheduling overhead, 2 workers vs 1.
 
 The sweep is ``sweeps/pd_transfer_reduced.toml`` (PD transfer 2 -> 8 m on the 3-mode
 reduced thesis frame) with its runs made cheaper (6 s at dt = 0.01 s, 50 ms sample time)
-and its plan widened to ``n_runs``: 4 payload masses on the grid times ``n_runs / 4``
-seeded random PD gains. Timed, each into a fresh output directory:
+and its plan widened: 4 payload masses on the grid times ``n / 4`` seeded random PD gains.
+Three measurements, each reported as a harness row:
 
-* ``serial``: one worker, in this process (the baseline);
-* ``processes``: 2 spawned local processes (``ProcessPoolExecutor``);
-* ``dask``: a ``distributed.LocalCluster`` of 2 worker processes (start-up included).
+1. **Per-run compute, Dask vs local** (alternated). A 2-process ``ProcessPoolExecutor``
+   (spawn), a 2-worker Dask ``LocalCluster`` as ``gantryctl sweep --dask local`` starts it
+   (:data:`gantryctl.sweep.LOCAL_CLUSTER_CONFIG`) and one with Dask's default settings
+   stay up side by side, warmed up, and get the same blocks of runs in turn (the order
+   rotates block by block), so a load change from another process hits every side. Each
+   run is timed inside the worker (:func:`gantryctl.sweep.execute_run`: wall ``seconds``
+   and the worker thread's ``cpu_seconds``); runs are paired by run key. The CPU time is
+   what is left when other processes share the cores.
+2. **Scheduling overhead per task**: the round trip of a no-op task (one in flight) and
+   the cost per task of 400 no-op tasks submitted at once, on both executors; and, from
+   the full sweeps of 3, wall time x workers / runs minus the compute time per run.
+3. **2 workers vs 1**: the whole sweep (``n_runs``, 1000 by default) through
+   :func:`gantryctl.sweep.run_sweep` serially in this process, on 2 local processes and
+   on the 2-worker LocalCluster (start-up included), each into a fresh output directory;
+   the three tables must agree (checked).
 
-The three tables must be identical (checked). Per-run figures: the compute time measured
-inside the worker (mean) and the wall time per run times the number of workers (which
-adds the scheduling, transfer, file-writing and start-up overhead).
-
-``python -m benchmarks --only sweep`` runs it through the harness (``--quick``: 40 runs);
-``python -m benchmarks.sweep [N]`` runs it alone and prints the timings.
+``python -m benchmarks --only sweep`` runs it through the harness (``--quick``: 40 runs
+and shorter alternation); ``python -m benchmarks.sweep [N]`` runs it alone and prints
+every figure as JSON.
 """
 
 from __future__ import annotations
@@ -24,17 +33,18 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from .run import register  # noqa: E402
+from .run import Paired, register  # noqa: E402
 
 SWEEP_FILE = Path(__file__).resolve().parent.parent / "sweeps" / "pd_transfer_reduced.toml"
 
 
-def _sweep(n_runs):
+def _sweep(n_runs, seed=None):
     from gantryctl.sweep import parse_sweep
 
     if sys.version_info >= (3, 11):
@@ -44,13 +54,151 @@ def _sweep(n_runs):
     data = tomllib.loads(SWEEP_FILE.read_text())
     data["sweep"]["grid"] = {"crane.m_p": [100.0, 200.0, 400.0, 800.0]}
     data["sweep"]["random"]["n"] = max(1, n_runs // 4)
+    if seed is not None:
+        data["sweep"]["random"]["seed"] = seed
     data["base"].update(t_end=6.0, dt=0.01)
     data["base"]["controller"]["sample_time"] = 0.05
     return parse_sweep(data, source=str(SWEEP_FILE), folder=SWEEP_FILE.parent)
 
 
+def _jobs(sweep):
+    from gantryctl.sweep import KINDS
+
+    run = KINDS[sweep.kind].run
+    return [{"kind": sweep.kind, "run": run, "index": r.index, "key": r.key, "params": r.params, "doc": r.doc}
+            for r in sweep.runs]
+
+
+class _Pool:
+    """The local executor of :func:`gantryctl.sweep.run_sweep`: spawned processes."""
+
+    name = "processes"
+
+    def __init__(self, workers):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+
+    def map(self, fn, args):
+        from concurrent.futures import as_completed
+
+        return [f.result() for f in as_completed([self.pool.submit(fn, a) for a in args])]
+
+    def close(self):
+        self.pool.shutdown()
+
+
+class _Dask:
+    """A 2-worker LocalCluster: the one ``--dask local`` starts, or one with Dask's defaults."""
+
+    def __init__(self, workers, defaults=False):
+        from gantryctl.sweep import _dask_client
+
+        self.name = "dask_defaults" if defaults else "dask"
+        self.client, self.cluster = _dask_client("local", workers, 10.0, config={} if defaults else None)
+
+    def map(self, fn, args):
+        from dask.distributed import as_completed
+
+        futs = [self.client.submit(fn, a, pure=False) for a in args]
+        return [f.result() for f in as_completed(futs)]
+
+    def close(self):
+        self.client.close()
+        self.cluster.close()
+
+
+def per_run_alternated(n_blocks=8, block=8, workers=2, defaults=True):
+    """Per-run compute of the same runs on each executor, blocks alternated.
+
+    Parameters
+    ----------
+    n_blocks : int
+        Blocks of runs; each executor gets every block, the order rotating.
+    block : int
+        Runs per block (all submitted at once: every worker busy).
+    workers : int
+        Processes / Dask workers per executor.
+    defaults : bool
+        Also a LocalCluster with Dask's default settings (the cost before the fix).
+
+    Returns
+    -------
+    dict
+        Per executor: ``seconds_median`` and ``cpu_median`` [s] of the runs; per Dask
+        executor against ``processes``: ``seconds`` and ``cpu`` as :class:`Paired`
+        (a = Dask, b = local, paired by run) and ``n``.
+    """
+    from gantryctl.sweep import execute_run
+
+    jobs = _jobs(_sweep(4 * (n_blocks * block // 4 + 1), seed=29))
+    warm, jobs = jobs[:2 * workers], jobs[2 * workers:2 * workers + n_blocks * block]
+    sides = [_Pool(workers), _Dask(workers)] + ([_Dask(workers, defaults=True)] if defaults else [])
+    recs = {s.name: {} for s in sides}
+    try:
+        for s in sides:  # each process builds its models, modal basis and loads its libraries once
+            s.map(execute_run, warm)
+        for b in range(n_blocks):
+            chunk = jobs[b * block:(b + 1) * block]
+            for s in sides[b % len(sides):] + sides[:b % len(sides)]:
+                for r in s.map(execute_run, chunk):
+                    recs[s.name][r["key"]] = r
+    finally:
+        for s in sides:
+            s.close()
+    out = {}
+    loc = recs["processes"]
+    for name, rs in recs.items():
+        out[name] = {"seconds_median": statistics.median(r["seconds"] for r in rs.values()),
+                     "cpu_median": statistics.median(r["cpu_seconds"] for r in rs.values()),
+                     "failed": sum(r["status"] != "ok" for r in rs.values())}
+        if name != "processes":
+            keys = sorted(rs)
+            out[name]["seconds"] = Paired([rs[k]["seconds"] for k in keys], [loc[k]["seconds"] for k in keys])
+            out[name]["cpu"] = Paired([rs[k]["cpu_seconds"] for k in keys], [loc[k]["cpu_seconds"] for k in keys])
+            out[name]["n"] = len(keys)
+    return out
+
+
+def scheduling_overhead(workers=2, n_latency=60, n_burst=400):
+    """No-op tasks (``int``) on the local process pool and on the LocalCluster.
+
+    Parameters
+    ----------
+    workers : int
+        Processes / Dask workers.
+    n_latency : int
+        Sequential round trips (one task in flight).
+    n_burst : int
+        No-op tasks submitted at once.
+
+    Returns
+    -------
+    dict
+        Per executor: ``round_trip_s`` (median), ``per_task_burst_s`` (wall / tasks) [s].
+    """
+    out = {}
+    for make in (lambda: _Pool(workers), lambda: _Dask(workers)):
+        s = make()
+        try:
+            s.map(int, range(4 * workers))  # workers up and connected
+            rt = []
+            for i in range(n_latency):
+                t0 = time.perf_counter()
+                s.map(int, [i])
+                rt.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            s.map(int, range(n_burst))
+            burst = (time.perf_counter() - t0) / n_burst
+        finally:
+            s.close()
+        out[s.name] = {"round_trip_s": statistics.median(rt), "per_task_burst_s": burst}
+    return out
+
+
 def run(n_runs=1000, workers=2):
-    """Time the sweep on the three executors.
+    """Time the whole sweep on the three executors (serial, processes, Dask).
 
     Parameters
     ----------
@@ -63,10 +211,12 @@ def run(n_runs=1000, workers=2):
     -------
     dict
         ``n_runs``, ``workers``, and per executor (``serial``, ``processes``, ``dask``):
-        ``wall_s`` [s], ``runs_per_s``, ``compute_per_run_s`` (mean in-worker time [s]),
-        ``wall_per_run_s`` (wall time x workers / runs [s]); ``speedup_processes`` and
-        ``speedup_dask`` against serial; ``tables_identical`` (to 1e-6 relative) and
-        ``tables_max_rel_diff``.
+        ``wall_s`` [s], ``runs_per_s``, ``compute_per_run_s`` (mean in-worker wall time
+        [s]), ``compute_median_s``, ``cpu_median_s`` (worker-thread CPU [s]),
+        ``wall_per_run_s`` (wall time x workers / runs [s]), ``overhead_per_run_s``
+        (``wall_per_run_s - compute_per_run_s``), ``load`` (1-min load average before and
+        after); ``speedup_processes`` and ``speedup_dask`` against serial;
+        ``tables_identical`` (to 1e-6 relative) and ``tables_max_rel_diff``.
     """
     from gantryctl.sweep import run_sweep
 
@@ -76,13 +226,18 @@ def run(n_runs=1000, workers=2):
     with tempfile.TemporaryDirectory() as tmp:
         for name, kw in (("serial", {"workers": 1}), ("processes", {"workers": workers}),
                          ("dask", {"dask": "local", "workers": workers})):
+            load0 = os.getloadavg()[0]
             t0 = time.perf_counter()
             res = run_sweep(sweep, Path(tmp) / name, progress=False, plots=False, **kw)
             wall = time.perf_counter() - t0
             nw = 1 if name == "serial" else workers
-            out[name] = {"wall_s": wall, "runs_per_s": res.executed / wall,
-                         "compute_per_run_s": sum(res.run_seconds) / max(res.executed, 1),
-                         "wall_per_run_s": wall * nw / max(res.executed, 1), "failed": res.failed}
+            n = max(res.executed, 1)
+            compute = sum(res.run_seconds) / n
+            out[name] = {"wall_s": wall, "runs_per_s": res.executed / wall, "compute_per_run_s": compute,
+                         "compute_median_s": statistics.median(res.run_seconds),
+                         "cpu_median_s": statistics.median(res.run_cpu_seconds),
+                         "wall_per_run_s": wall * nw / n, "overhead_per_run_s": wall * nw / n - compute,
+                         "failed": res.failed, "load": [load0, os.getloadavg()[0]]}
             tables[name] = res.table
     out["speedup_processes"] = out["serial"]["wall_s"] / out["processes"]["wall_s"]
     out["speedup_dask"] = out["serial"]["wall_s"] / out["dask"]["wall_s"]
@@ -121,21 +276,76 @@ def _same(a, b, rtol=1e-6):
     return True
 
 
-@register("sweep", "1000-run reduced-plant PD sweep: 1 vs 2 local processes vs Dask LocalCluster")
+def measure(quick=False):
+    """All three measurements: ``{"per_run": ..., "overhead": ..., "sweep": ...}``.
+
+    Parameters
+    ----------
+    quick : bool
+        40-run sweep, 4 blocks of 4 runs, fewer no-op tasks.
+
+    Returns
+    -------
+    dict
+    """
+    per_run = per_run_alternated(n_blocks=4, block=4) if quick else per_run_alternated(n_blocks=12, block=8)
+    overhead = scheduling_overhead(n_latency=20, n_burst=100) if quick else scheduling_overhead()
+    return {"per_run": per_run, "overhead": overhead, "sweep": run(40 if quick else 1000)}
+
+
+@register("sweep", "reduced-plant PD sweep: per-run cost Dask vs local (alternated), no-op task overhead, "
+                   "1000 runs on 2 workers vs 1")
 def sweep_executors(settings):
-    """Rows: 2 local processes and Dask (2 workers), each against the serial run."""
-    r = run(40 if settings.quick else 1000)
+    """Rows: per-run compute Dask vs local, no-op overhead, whole sweeps against serial."""
+    m = measure(settings.quick)
     rows = []
+    pr = m["per_run"]
+    for name in ("dask", "dask_defaults"):
+        if name not in pr:
+            continue
+        p, c = pr[name]["seconds"], pr[name]["cpu"]
+        label = "Dask LocalCluster as gantryctl starts it" if name == "dask" else "Dask LocalCluster, Dask defaults"
+        rows.append({"case": f"per-run compute, {label} (2 workers)", **p.row(),
+                     "baseline": "2 local processes, same runs, alternated blocks",
+                     "cpu_time_s": c[0], "baseline_cpu_time_s": c[1], "cpu_ratio_median": 1.0 / c.speedup_median,
+                     "notes": f"median per run {p[0] * 1e3:.0f} vs {p[1] * 1e3:.0f} ms wall, "
+                              f"{c[0] * 1e3:.0f} vs {c[1] * 1e3:.0f} ms CPU; per-run ratio Dask/local "
+                              f"{1.0 / p.speedup_median:.3f} wall, {1.0 / c.speedup_median:.3f} CPU ({len(p.ratios)} runs)"})
+    ov = m["overhead"]
+    rows.append({"case": "no-op task, Dask LocalCluster (2 workers)", "time_s": ov["dask"]["round_trip_s"],
+                 "baseline": "no-op task, 2 local processes", "baseline_time_s": ov["processes"]["round_trip_s"],
+                 "per_task_burst_s": ov["dask"]["per_task_burst_s"],
+                 "baseline_per_task_burst_s": ov["processes"]["per_task_burst_s"],
+                 "notes": f"round trip {ov['dask']['round_trip_s'] * 1e3:.2f} vs "
+                          f"{ov['processes']['round_trip_s'] * 1e3:.2f} ms; burst "
+                          f"{ov['dask']['per_task_burst_s'] * 1e3:.2f} vs "
+                          f"{ov['processes']['per_task_burst_s'] * 1e3:.2f} ms/task"})
+    r = m["sweep"]
     for name in ("processes", "dask"):
         rows.append({"case": f"sweep {r['n_runs']} runs, {name} x{r['workers']}", "time_s": r[name]["wall_s"],
                      "baseline": "serial (1 worker)", "baseline_time_s": r["serial"]["wall_s"],
                      "compute_per_run_s": r[name]["compute_per_run_s"], "wall_per_run_s": r[name]["wall_per_run_s"],
+                     "cpu_median_s": r[name]["cpu_median_s"], "overhead_per_run_s": r[name]["overhead_per_run_s"],
                      "notes": f"{r[name]['wall_per_run_s'] * 1e3:.0f} ms/run x worker (serial "
-                              f"{r['serial']['wall_per_run_s'] * 1e3:.0f}); tables equal: {r['tables_identical']}"})
+                              f"{r['serial']['wall_per_run_s'] * 1e3:.0f}), compute "
+                              f"{r[name]['compute_per_run_s'] * 1e3:.0f} ms, overhead "
+                              f"{r[name]['overhead_per_run_s'] * 1e3:.1f} ms/run; tables equal: "
+                              f"{r['tables_identical']}"})
     return rows
+
+
+def _jsonable(obj):
+    if isinstance(obj, Paired):
+        return obj.row()
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    return obj
 
 
 if __name__ == "__main__":  # pragma: no cover
     import json
 
-    print(json.dumps(run(int(sys.argv[1]) if len(sys.argv) > 1 else 1000), indent=2))
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    res = {"per_run": per_run_alternated(n_blocks=4, block=4) if n < 200 else per_run_alternated(n_blocks=12, block=8),
+           "overhead": scheduling_overhead(), "sweep": run(n)}
+    print(json.dumps(_jsonable(res), indent=2))

@@ -30,6 +30,7 @@ order of the plan, and the plots of the metrics against the parameters go to
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import difflib
@@ -554,6 +555,29 @@ def _clean(v):
     return str(v)
 
 
+_BLAS = {}  # run function -> threadpoolctl controller of this process's BLAS / OpenMP libraries
+
+
+@contextlib.contextmanager
+def _one_blas_thread(run):
+    """One BLAS / OpenMP thread during a run, whatever the worker's environment.
+
+    ``threadpool_limits`` scans every loaded library each time (2.5 ms, 2 % of a reduced
+    transfer run). The first run of a kind in a process scans; the controller made after
+    it (with every library the run loaded) serves the next runs (0.1 ms).
+    """
+    ctl = _BLAS.get(run)
+    if ctl is not None:
+        with ctl.limit(limits=1):
+            yield
+        return
+    from threadpoolctl import ThreadpoolController, threadpool_limits
+
+    with threadpool_limits(1):
+        yield
+    _BLAS[run] = ThreadpoolController()
+
+
 def execute_run(job):
     """Run one job and return its record; an exception becomes a recorded error.
 
@@ -569,18 +593,16 @@ def execute_run(job):
     dict
         The record written to ``runs/<key>.json``: ``format``, ``key``, ``index``,
         ``params``, ``status`` (``"ok"`` or ``"error"``), ``error`` (message or None),
-        ``error_type``, ``metrics`` (NaN and inf as None), ``seconds``, ``host``, ``pid``,
-        ``gantryctl``.
+        ``error_type``, ``metrics`` (NaN and inf as None), ``seconds`` (wall time of the
+        run in the worker [s]), ``cpu_seconds`` (CPU time of the worker thread during the
+        run [s]), ``host``, ``pid``, ``gantryctl``.
     """
-    t0 = _time.perf_counter()
+    t0, c0 = _time.perf_counter(), _time.thread_time()
     rec = {"format": RUN_FORMAT, "key": job["key"], "index": job["index"], "kind": job["kind"],
            "params": job["params"], "status": "ok", "error": None, "error_type": None, "metrics": {}}
     try:
-        from threadpoolctl import threadpool_limits
-
         fn = _resolve(job["run"])
-        # one BLAS thread in any worker (a Dask worker's environment may not pin it)
-        with threadpool_limits(1):
+        with _one_blas_thread(job["run"]):
             out = fn(job["doc"])
         rec["metrics"] = {str(k): _clean(v) for k, v in dict(out).items()}
     except Exception as exc:  # noqa: BLE001 - any failure of one run is recorded, the sweep goes on
@@ -588,6 +610,7 @@ def execute_run(job):
         rec["error"] = str(exc) or type(exc).__name__
         rec["error_type"] = type(exc).__name__
     rec["seconds"] = _time.perf_counter() - t0
+    rec["cpu_seconds"] = _time.thread_time() - c0
     rec["host"] = socket.gethostname()
     rec["pid"] = os.getpid()
     rec["gantryctl"] = __version__
@@ -855,6 +878,9 @@ class SweepResult:
         ``"serial"``, ``"processes"`` or ``"dask"``.
     workers : int
         Workers used.
+    run_cpu_seconds : list of float
+        CPU time [s] of the worker thread during each of those runs (insensitive to
+        other processes sharing the cores).
     """
 
     sweep: Sweep
@@ -869,6 +895,7 @@ class SweepResult:
     run_seconds: list
     executor: str
     workers: int
+    run_cpu_seconds: list = dataclasses.field(default_factory=list)
 
 
 def _progress(progress, total, desc):
@@ -878,15 +905,40 @@ def _progress(progress, total, desc):
     return tqdm(total=total, desc=desc, unit="run", disable=not show, file=sys.stderr, leave=False)
 
 
-def _dask_client(dask, workers, timeout):
+#: Dask settings of the LocalCluster that ``dask="local"`` starts (measured in docs/sweeps.md,
+#: "Dask per-run cost"). With Dask's defaults a run took 10-20 % longer in a worker than in
+#: a local process: the worker's event loop, which shares the GIL with the run, wakes up
+#: ~160 times a second, and the worker's malloc settings double the page faults of a run.
+LOCAL_CLUSTER_CONFIG = {
+    # the statistical profiler walks every thread's stack on the event loop every 10 ms (the
+    # largest share); it feeds the dashboard, which this cluster does not start
+    "distributed.worker.profile.enabled": False,
+    # Dask sets MALLOC_TRIM_THRESHOLD_=65536 in every worker, which also turns off glibc's
+    # adaptive mmap threshold: each run's arrays are then unmapped and faulted in again
+    # (2x the minor page faults of a local process, +8 % CPU a run)
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # event-loop tick monitor (20 ms), memory monitor (100 ms), system monitor (500 ms)
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
+def _dask_client(dask, workers, timeout, config=None):
+    """``(client, cluster)``: a LocalCluster started with ``config`` (default
+    :data:`LOCAL_CLUSTER_CONFIG`) for ``dask="local"``, else a client of the scheduler at
+    ``dask`` (its workers keep their own settings) and None."""
     try:
+        from dask import config as dask_config
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise GantryError("Dask distributed is not installed", field="dask", value=dask,
                           expected="pip install 'gantryctl[dask]'") from None
     if dask == "local":
-        cluster = LocalCluster(n_workers=int(workers or 2), threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        # the nannies hand the configuration in force here to the worker processes they spawn
+        with dask_config.set(LOCAL_CLUSTER_CONFIG if config is None else config):
+            cluster = LocalCluster(n_workers=int(workers or 2), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
         return Client(cluster), cluster
     try:
         return Client(dask, timeout=f"{float(timeout)}s"), None
@@ -953,7 +1005,7 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
         todo = todo[:limit]
     jobs = [{"kind": sweep.kind, "run": kind.run, "index": r.index, "key": r.key, "params": r.params, "doc": r.doc}
             for r in todo]
-    run_seconds = []
+    run_seconds, run_cpu_seconds = [], []
     executor, n_workers = "serial", 1
     bar = _progress(progress, len(jobs), sweep.name)
 
@@ -961,6 +1013,7 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
         _write_json_atomic(out / "runs" / f"{rec['key']}.json", rec)
         records[rec["key"]] = rec
         run_seconds.append(rec["seconds"])
+        run_cpu_seconds.append(rec.get("cpu_seconds"))
         bar.update(1)
 
     try:
@@ -1016,7 +1069,8 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
     failed = int((table["status"] == "error").sum()) if len(table) else 0
     return SweepResult(sweep=sweep, out=out, table=table, executed=len(run_seconds), skipped=skipped, failed=failed,
                        missing=len(sweep.runs) - len(table), files=files, seconds=_time.perf_counter() - t_start,
-                       run_seconds=run_seconds, executor=executor, workers=n_workers)
+                       run_seconds=run_seconds, executor=executor, workers=n_workers,
+                       run_cpu_seconds=run_cpu_seconds)
 
 
 # ----------------------------------------------------------------------------------------
