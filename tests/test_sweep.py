@@ -78,6 +78,31 @@ def test_local_and_dask_give_identical_tables(local_and_dask):
     assert os.getpid() not in pids and len(pids) == 2
 
 
+
+def test_records_carry_wall_and_cpu_time_of_each_run(local_and_dask):
+    for res in local_and_dask[1:]:
+        assert len(res.run_seconds) == len(res.run_cpu_seconds) == 24
+        # the worker thread's CPU time of a run is positive and cannot exceed its wall time
+        assert all(0.0 < c <= w + 1e-3 for w, c in zip(res.run_seconds, res.run_cpu_seconds))
+
+
+def test_local_cluster_workers_are_set_up_for_runs():
+    """``dask="local"`` starts its workers without Dask's profiler, without the fixed
+    MALLOC_TRIM_THRESHOLD_ and with slow monitors (the per-run gap of docs/sweeps.md)."""
+    from gantryctl.sweep import LOCAL_CLUSTER_CONFIG, _dask_client
+
+    client, cluster = _dask_client("local", 1, 5.0)
+    try:
+        (got,) = client.run(lambda: (__import__("dask").config.get("distributed.worker.profile.enabled"),
+                                     __import__("dask").config.get("distributed.admin.tick.interval"),
+                                     __import__("os").environ.get("MALLOC_TRIM_THRESHOLD_"),
+                                     __import__("os").environ.get("OPENBLAS_NUM_THREADS"))).values()
+    finally:
+        client.close()
+        cluster.close()
+    assert got == (False, LOCAL_CLUSTER_CONFIG["distributed.admin.tick.interval"], os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                   os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+
 def test_table_rows_follow_the_grid_and_the_closed_form(local_and_dask):
     """Each row is the run of its (m_p, l_p): the free trolley's swing frequency is
     sqrt(g / l_p (1 + m_p / m_T)) / 2 pi (m_T = 50 kg, g = 9.81) to 3e-4 (observed < 1.2e-4),
