@@ -3,8 +3,12 @@
 The sweep is ``sweeps/pd_transfer_reduced.toml`` (PD transfer 2 -> 8 m on the 3-mode
 reduced thesis frame) with its runs made cheaper (6 s at dt = 0.01 s, 50 ms sample time)
 and its plan widened: 4 payload masses on the grid times ``n / 4`` seeded random PD gains.
-Three measurements, each reported as a harness row:
+Four measurements, reported as harness rows:
 
+0. **One run in a loop** in a 1-worker executor of each kind (local process, LocalCluster
+   as gantryctl starts it, LocalCluster with Dask's defaults; alternated): wall and CPU
+   time, system time and minor page faults per run, and the CPU of the worker's other
+   threads (its event loop) per second; what a run costs where, and why.
 1. **Per-run compute, Dask vs local** (alternated). A 2-process ``ProcessPoolExecutor``
    (spawn), a 2-worker Dask ``LocalCluster`` as ``gantryctl sweep --dask local`` starts it
    (:data:`gantryctl.sweep.LOCAL_CLUSTER_CONFIG`) and one with Dask's default settings
@@ -161,6 +165,86 @@ def per_run_alternated(n_blocks=8, block=8, workers=2, defaults=True):
     return out
 
 
+def _thread_stats():
+    """CPU seconds of each thread of this process, by thread name (Linux /proc)."""
+    import threading
+
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            f = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[names.get(int(tid), tid)] = (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
+def loop_in_worker(job, seconds=4.0):
+    """Run ``job`` again and again for ``seconds`` in this worker; what each run cost.
+
+    Returns
+    -------
+    dict
+        ``runs``; per run: ``wall_s``, ``cpu_s`` (this thread), ``sys_s``, ``minflt``
+        (minor page faults); ``other_threads_core`` (CPU of the process's other threads
+        per second of wall time: the worker's event loop).
+    """
+    import resource
+    import threading
+
+    from gantryctl.sweep import execute_run
+
+    execute_run(job)
+    me = threading.current_thread().name
+    th0, ru0 = _thread_stats(), resource.getrusage(resource.RUSAGE_THREAD)
+    w0, c0, n = time.perf_counter(), time.thread_time(), 0
+    while time.perf_counter() - w0 < seconds:
+        execute_run(job)
+        n += 1
+    wall, cpu = time.perf_counter() - w0, time.thread_time() - c0
+    th1, ru1 = _thread_stats(), resource.getrusage(resource.RUSAGE_THREAD)
+    other = sum(v - th0.get(k, 0.0) for k, v in th1.items() if k != me)
+    return {"runs": n, "wall_s": wall / n, "cpu_s": cpu / n, "sys_s": (ru1.ru_stime - ru0.ru_stime) / n,
+            "minflt": (ru1.ru_minflt - ru0.ru_minflt) / n, "other_threads_core": other / wall}
+
+
+def per_run_loop(repeats=3, seconds=4.0):
+    """One worker of each executor runs the same run in a loop; executors alternated.
+
+    The local process pool, the LocalCluster as gantryctl starts it and one with Dask's
+    defaults, each with 1 worker, started afresh for every repetition (order rotating).
+
+    Parameters
+    ----------
+    repeats : int
+        Repetitions per executor.
+    seconds : float
+        Wall time of each loop [s].
+
+    Returns
+    -------
+    dict
+        Per executor: the list of :func:`loop_in_worker` results.
+    """
+    job = _jobs(_sweep(4))[0]
+    makers = [lambda: _Pool(1), lambda: _Dask(1), lambda: _Dask(1, defaults=True)]
+    out = {}
+    for r in range(repeats):
+        for make in makers[r % 3:] + makers[:r % 3]:
+            s = make()
+            try:
+                res = s.map(_loop_args, [(job, seconds)])[0]
+            finally:
+                s.close()
+            out.setdefault(s.name, []).append(res)
+    return out
+
+
+def _loop_args(a):
+    return loop_in_worker(*a)
+
+
 def scheduling_overhead(workers=2, n_latency=60, n_burst=400):
     """No-op tasks (``int``) on the local process pool and on the LocalCluster.
 
@@ -288,9 +372,10 @@ def measure(quick=False):
     -------
     dict
     """
+    loop = per_run_loop(repeats=1, seconds=2.0) if quick else per_run_loop()
     per_run = per_run_alternated(n_blocks=4, block=4) if quick else per_run_alternated(n_blocks=12, block=8)
     overhead = scheduling_overhead(n_latency=20, n_burst=100) if quick else scheduling_overhead()
-    return {"per_run": per_run, "overhead": overhead, "sweep": run(40 if quick else 1000)}
+    return {"loop": loop, "per_run": per_run, "overhead": overhead, "sweep": run(40 if quick else 1000)}
 
 
 @register("sweep", "reduced-plant PD sweep: per-run cost Dask vs local (alternated), no-op task overhead, "
@@ -299,6 +384,18 @@ def sweep_executors(settings):
     """Rows: per-run compute Dask vs local, no-op overhead, whole sweeps against serial."""
     m = measure(settings.quick)
     rows = []
+    lp = m["loop"]
+    for name in ("dask", "dask_defaults"):
+        p = Paired([x["wall_s"] for x in lp[name]], [x["wall_s"] for x in lp["processes"]])
+        med = {k: statistics.median(x[k] for x in lp[name]) for k in ("cpu_s", "sys_s", "minflt", "other_threads_core")}
+        ref = {k: statistics.median(x[k] for x in lp["processes"]) for k in ("cpu_s", "sys_s", "minflt")}
+        label = "as gantryctl starts it" if name == "dask" else "Dask defaults"
+        rows.append({"case": f"one run in a loop, 1 Dask worker ({label})", **p.row(),
+                     "baseline": "1 local process, alternated", **{f"{k}": v for k, v in med.items()},
+                     "notes": f"CPU {med['cpu_s'] * 1e3:.0f} vs {ref['cpu_s'] * 1e3:.0f} ms, sys "
+                              f"{med['sys_s'] * 1e3:.1f} vs {ref['sys_s'] * 1e3:.1f} ms, page faults "
+                              f"{med['minflt']:.0f} vs {ref['minflt']:.0f} per run; event loop "
+                              f"{100 * med['other_threads_core']:.1f} % of a core"})
     pr = m["per_run"]
     for name in ("dask", "dask_defaults"):
         if name not in pr:
@@ -339,6 +436,8 @@ def _jsonable(obj):
         return obj.row()
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_jsonable(v) for v in obj]
     return obj
 
 
@@ -346,6 +445,6 @@ if __name__ == "__main__":  # pragma: no cover
     import json
 
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
-    res = {"per_run": per_run_alternated(n_blocks=4, block=4) if n < 200 else per_run_alternated(n_blocks=12, block=8),
+    res = {"loop": per_run_loop(), "per_run": per_run_alternated(n_blocks=4, block=4) if n < 200 else per_run_alternated(n_blocks=12, block=8),
            "overhead": scheduling_overhead(), "sweep": run(n)}
     print(json.dumps(_jsonable(res), indent=2))

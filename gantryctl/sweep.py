@@ -935,10 +935,19 @@ def _dask_client(dask, workers, timeout, config=None):
         raise GantryError("Dask distributed is not installed", field="dask", value=dask,
                           expected="pip install 'gantryctl[dask]'") from None
     if dask == "local":
-        # the nannies hand the configuration in force here to the worker processes they spawn
-        with dask_config.set(LOCAL_CLUSTER_CONFIG if config is None else config):
-            cluster = LocalCluster(n_workers=int(workers or 2), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+        # A nanny writes its pre-spawn variables (MALLOC_TRIM_THRESHOLD_, PYTHONHASHSEED, ...)
+        # into this process's os.environ before it spawns its worker, and leaves them there:
+        # every process started later from here would inherit them. Put the environment back.
+        saved = dict(os.environ)
+        try:
+            # the nannies hand the configuration in force here to the workers they spawn
+            with dask_config.set(LOCAL_CLUSTER_CONFIG if config is None else config):
+                cluster = LocalCluster(n_workers=int(workers or 2), threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+        finally:
+            for k in set(os.environ) - set(saved):
+                del os.environ[k]
+            os.environ.update({k: v for k, v in saved.items() if os.environ.get(k) != v})
         return Client(cluster), cluster
     try:
         return Client(dask, timeout=f"{float(timeout)}s"), None

@@ -88,10 +88,14 @@ def test_records_carry_wall_and_cpu_time_of_each_run(local_and_dask):
 
 def test_local_cluster_workers_are_set_up_for_runs():
     """``dask="local"`` starts its workers without Dask's profiler, without the fixed
-    MALLOC_TRIM_THRESHOLD_ and with slow monitors (the per-run gap of docs/sweeps.md)."""
+    MALLOC_TRIM_THRESHOLD_ and with slow monitors (the per-run gap of docs/sweeps.md), and
+    leaves the caller's environment as it was."""
     from gantryctl.sweep import LOCAL_CLUSTER_CONFIG, _dask_client
 
+    before = dict(os.environ)
     client, cluster = _dask_client("local", 1, 5.0)
+    # the nanny's pre-spawn variables do not stay behind in this process's environment
+    assert dict(os.environ) == before
     try:
         (got,) = client.run(lambda: (__import__("dask").config.get("distributed.worker.profile.enabled"),
                                      __import__("dask").config.get("distributed.admin.tick.interval"),
