@@ -407,7 +407,8 @@ def sweep_executors(settings):
                      "cpu_time_s": c[0], "baseline_cpu_time_s": c[1], "cpu_ratio_median": 1.0 / c.speedup_median,
                      "notes": f"median per run {p[0] * 1e3:.0f} vs {p[1] * 1e3:.0f} ms wall, "
                               f"{c[0] * 1e3:.0f} vs {c[1] * 1e3:.0f} ms CPU; per-run ratio Dask/local "
-                              f"{1.0 / p.speedup_median:.3f} wall, {1.0 / c.speedup_median:.3f} CPU ({len(p.ratios)} runs)"})
+                              f"{1.0 / p.speedup_median:.3f} wall, {1.0 / c.speedup_median:.3f} CPU "
+                              f"({len(p.ratios)} runs)"})
     ov = m["overhead"]
     rows.append({"case": "no-op task, Dask LocalCluster (2 workers)", "time_s": ov["dask"]["round_trip_s"],
                  "baseline": "no-op task, 2 local processes", "baseline_time_s": ov["processes"]["round_trip_s"],
@@ -445,6 +446,6 @@ if __name__ == "__main__":  # pragma: no cover
     import json
 
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
-    res = {"loop": per_run_loop(), "per_run": per_run_alternated(n_blocks=4, block=4) if n < 200 else per_run_alternated(n_blocks=12, block=8),
-           "overhead": scheduling_overhead(), "sweep": run(n)}
+    per_run = per_run_alternated(n_blocks=4, block=4) if n < 200 else per_run_alternated(n_blocks=12, block=8)
+    res = {"loop": per_run_loop(), "per_run": per_run, "overhead": scheduling_overhead(), "sweep": run(n)}
     print(json.dumps(_jsonable(res), indent=2))

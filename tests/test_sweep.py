@@ -104,8 +104,8 @@ def test_local_cluster_workers_are_set_up_for_runs():
     finally:
         client.close()
         cluster.close()
-    assert got == (False, LOCAL_CLUSTER_CONFIG["distributed.admin.tick.interval"], os.environ.get("MALLOC_TRIM_THRESHOLD_"),
-                   os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    assert got == (False, LOCAL_CLUSTER_CONFIG["distributed.admin.tick.interval"],
+                   os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OPENBLAS_NUM_THREADS", "1"))
 
 def test_table_rows_follow_the_grid_and_the_closed_form(local_and_dask):
     """Each row is the run of its (m_p, l_p): the free trolley's swing frequency is
