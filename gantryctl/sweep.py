@@ -57,7 +57,8 @@ else:  # pragma: no cover
 
 __all__ = ["RunKind", "KINDS", "LOCAL_CLUSTER_CONFIG", "register_kind", "Parameter", "Run", "Sweep", "SweepResult",
            "load_sweep", "parse_sweep", "plan_runs", "run_key", "execute_run", "run_sweep", "read_records",
-           "build_table", "write_table", "plot_sweep", "check_output_dir", "parquet_available", "transfer_run", "scenario_run"]
+           "build_table", "write_table", "plot_sweep", "check_output_dir", "parquet_available", "transfer_run",
+           "scenario_run"]
 
 #: Format tag of the per-run JSON files.
 RUN_FORMAT = "gantryctl-sweep-run/1"
