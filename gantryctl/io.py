@@ -28,7 +28,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Model", "load_model", "parse_model", "parse_frame_spec", "read_toml", "models_dir", "shipped_models", "crane_file",
+__all__ = ["Model", "load_model", "parse_model", "parse_frame_spec", "parse_toml_value", "read_toml", "models_dir", "shipped_models", "crane_file",
            "load_crane_params"]
 
 
@@ -174,6 +174,26 @@ def read_toml(path, *, kind="frame"):
             _READ_CACHE.clear()
         _READ_CACHE[key] = hit
     return copy.deepcopy(hit), p
+
+
+def parse_toml_value(text):
+    """One value written as in TOML (``0``, ``1.5``, ``true``, ``[1, 2]``, ``"a"``) from a
+    command line's ``KEY=VALUE``; a bare word that is not TOML is taken as a string.
+
+    Parameters
+    ----------
+    text : str
+        The value's text.
+
+    Returns
+    -------
+    object
+    """
+    text = str(text).strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 #: Parsed documents by (resolved path, mtime, size): a file changed on disk is read again.

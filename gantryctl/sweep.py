@@ -50,10 +50,6 @@ import numpy as np
 from . import __version__
 from .errors import GantryError
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["RunKind", "KINDS", "LOCAL_CLUSTER_CONFIG", "register_kind", "Parameter", "Run", "Sweep", "SweepResult",
            "load_sweep", "parse_sweep", "plan_runs", "run_key", "execute_run", "run_sweep", "read_records",
@@ -408,10 +404,9 @@ def load_sweep(path):
             p = cand
     if not p.is_file():
         raise GantryError("sweep file not found", field="sweep", value=str(path), expected="an existing .toml file")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise GantryError(f"not valid TOML: {exc}", source=str(p)) from None
+    from .io import read_toml  # all input files are read (and size/encoding-checked) in io
+
+    data = read_toml(p, kind="sweep")[0]
     try:
         return parse_sweep(data, source=str(p), folder=p.parent)
     except GantryError as exc:

@@ -30,20 +30,14 @@ def add_arguments(p):
 
 
 def _overrides(items):
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # pragma: no cover
-        import tomli as tomllib
+    from ..io import parse_toml_value
+
     out = {}
     for it in items:
         if "=" not in it:
             raise GantryError("expected KEY=VALUE", field="--set", value=it, expected="e.g. theta0_deg=0")
         k, v = it.split("=", 1)
-        k = k.strip()
-        try:
-            out[k] = tomllib.loads(f"v = {v.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[k] = v.strip()  # a bare word: a string
+        out[k.strip()] = parse_toml_value(v)
     return out
 
 
