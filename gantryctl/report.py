@@ -51,6 +51,7 @@ __all__ = [
     "closed_loop_figure",
     "save_figure",
     "figure_bytes",
+    "figure_images",
     "metrics_table_rows",
     "format_number",
     "check_output_dir",
@@ -556,20 +557,85 @@ _INPUT_UNITS = {"f_x": "N", "a_x": "m/s$^2$", "v_x": "m/s"}
 
 
 def _family_members(family):
-    """(positions, systems) of a PlantFamily or of a (positions, systems) pair."""
+    """(positions, members) of a PlantFamily or of a (positions, systems) pair.
+
+    A member is ``(A, B, C, D, input_labels, output_labels)`` as numpy arrays and label
+    lists: a :class:`~gantryctl.linearize.PlantFamily` gives its stacked matrices (no
+    ``control.StateSpace`` is built), a ``control.StateSpace`` its ``A``..``D`` and labels.
+    """
+    if all(hasattr(family, k) for k in ("s", "A", "B", "C", "D", "input_names", "output_names")):
+        s = np.asarray(family.s, dtype=float).ravel()
+        ins, outs = list(family.input_names), list(family.output_names)
+        return s, [(np.asarray(family.A[i]), np.asarray(family.B[i]), np.asarray(family.C[i]),
+                    np.asarray(family.D[i]), ins, outs) for i in range(s.size)]
     if hasattr(family, "systems") and hasattr(family, "s"):
-        return np.asarray(family.s, dtype=float), list(family.systems)
-    try:
-        s, systems = family
-    except (TypeError, ValueError):
-        raise GantryError("not a plant family", field="family", value=type(family).__name__,
-                          expected="a PlantFamily or (positions, systems)") from None
+        s, systems = np.asarray(family.s, dtype=float), list(family.systems)
+    else:
+        try:
+            s, systems = family
+        except (TypeError, ValueError):
+            raise GantryError("not a plant family", field="family", value=type(family).__name__,
+                              expected="a PlantFamily or (positions, systems)") from None
     s = np.asarray(s, dtype=float).ravel()
     systems = list(systems)
     if s.size != len(systems) or s.size == 0:
         raise GantryError("one position per system", field="family", value=(s.size, len(systems)),
                           expected="equal, non-zero lengths")
-    return s, systems
+    return s, [(np.asarray(g.A, dtype=float), np.asarray(g.B, dtype=float), np.asarray(g.C, dtype=float),
+                np.asarray(g.D, dtype=float), list(g.input_labels), list(g.output_labels)) for g in systems]
+
+
+def _channel(member, out, input):
+    """``(A, b, c, d)`` of one input -> one output channel of a member, by labels."""
+    A, B, C, D, ins, outs = member
+    for name, labels, what in ((out, outs, "output"), (input, ins, "input")):
+        if name not in labels:
+            raise GantryError(f"the plant has no {what} of that name", field=what, value=name,
+                              expected=" | ".join(map(str, labels)))
+    i, j = outs.index(out), ins.index(input)
+    return A, B[:, j], C[i], float(D[i, j])
+
+
+def _frequency_responses(member, outputs, input, w):
+    """Complex responses ``C (jw I - A)^-1 b + d`` of ``outputs`` to ``input`` at ``w`` [rad/s].
+
+    One batched solve per member for all outputs (the same numbers as
+    ``control.frequency_response`` on each channel, without building subsystems).
+    """
+    A, B, C, D, ins, outs = member
+    _, b, _, _ = _channel(member, outputs[0], input)
+    n = A.shape[0]
+    M = (1j * np.asarray(w)[:, None, None]) * np.eye(n) - A
+    X = np.linalg.solve(M, np.broadcast_to(b.astype(complex), (len(w), n))[..., None])[..., 0]  # (nw, n)
+    rows = [_channel(member, o, input) for o in outputs]
+    return {o: X @ c + d for o, (_, _, c, d) in zip(outputs, rows)}
+
+
+def _step_responses(member, outputs, input, T):
+    """Unit-step responses of ``outputs`` to ``input`` on the uniform grid ``T`` [s].
+
+    Exact zero-order hold of the constant input (one matrix exponential per member), the
+    same samples ``control.step_response`` gives.
+    """
+    from scipy.linalg import expm
+
+    A, B, C, D, ins, outs = member
+    _, b, _, _ = _channel(member, outputs[0], input)
+    T = np.asarray(T, dtype=float)
+    n = A.shape[0]
+    dt = float(T[1] - T[0]) if T.size > 1 else 0.0
+    if T.size > 1 and not np.allclose(np.diff(T), dt, rtol=1e-9, atol=0.0):
+        raise GantryError("step responses need a uniform time grid", field="T", value="non-uniform",
+                          expected="equally spaced samples")
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n] = A * dt, b * dt
+    E = expm(aug)
+    Ad, bd = E[:n, :n], E[:n, n]
+    X = np.zeros((T.size, n))
+    for k in range(1, T.size):
+        X[k] = Ad @ X[k - 1] + bd
+    rows = [_channel(member, o, input) for o in outputs]
+    return {o: X @ c + d for o, (_, _, c, d) in zip(outputs, rows)}
 
 
 def _colour_scale(fig, axes, s, cmap, label="trolley position s [m]"):
@@ -585,7 +651,8 @@ def _colour_scale(fig, axes, s, cmap, label="trolley position s [m]"):
 def bode_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, f_hz=None, cmap="viridis"):
     """Bode magnitude and phase of a plant family, the trolley position as a colour scale.
 
-    Frequency responses by :func:`control.frequency_response`.
+    The frequency responses are ``C (jw I - A)^-1 B + D`` evaluated directly (the numbers
+    of :func:`control.frequency_response`; python-control is not imported).
 
     Parameters
     ----------
@@ -604,23 +671,24 @@ def bode_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, f_hz=N
     -------
     matplotlib.figure.Figure
     """
-    import control
+    from matplotlib.ticker import NullLocator
 
-    s, systems = _family_members(family)
+    s, members = _family_members(family)
     outputs = [outputs] if isinstance(outputs, str) else list(outputs)
     f = np.logspace(-1, math.log10(20.0), 400) if f_hz is None else np.asarray(f_hz, dtype=float).ravel()
     w = 2 * np.pi * f
     fig = _figure(4.8 * len(outputs) + 1.2, 6.0)
-    ax = fig.subplots(2, len(outputs), squeeze=False, sharex=True)
+    # the columns share f by setting the same limits: sharex makes every layout pass measure
+    # the tick labels of all siblings (quadratic in the panels)
+    ax = fig.subplots(2, len(outputs), squeeze=False)
     colour = _colour_scale(fig, ax.ravel().tolist(), s, cmap)
     iu = _INPUT_UNITS.get(input, "u")
+    resps = [_frequency_responses(m, outputs, input, w) for m in members]
     for j, out in enumerate(outputs):
         unit, scale = _PLANT_UNITS.get(out, ("SI", 1.0))
-        for si, sys in zip(s, systems):
-            sub = sys[[out], [input]]
-            resp = control.frequency_response(sub, w)
-            mag = scale * np.abs(np.asarray(resp.complex).ravel())
-            ph = np.degrees(np.unwrap(np.angle(np.asarray(resp.complex).ravel())))
+        for si, resp in zip(s, resps):
+            mag = scale * np.abs(resp[out])
+            ph = np.degrees(np.unwrap(np.angle(resp[out])))
             ax[0, j].loglog(f, mag + 1e-300, color=colour(si), lw=1.0)
             ax[1, j].semilogx(f, ph, color=colour(si), lw=1.0)
         # an output that vanishes by symmetry at some position (vertical c_p under a horizontal
@@ -629,8 +697,13 @@ def bode_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, f_hz=N
         ax[0, j].set_ylim(bottom=top * 1e-8)
         ax[0, j].set(ylabel=f"|{out} / {input}| [{unit}/{iu}]", title=f"{input} -> {out}")
         ax[1, j].set(xlabel="f [Hz]", ylabel="phase [deg]")
+        ax[0, j].tick_params(labelbottom=False)
+        # 8 decades of magnitude: decade ticks only (minor ticks there are clutter, and costly)
+        ax[0, j].yaxis.set_minor_locator(NullLocator())
         for a in ax[:, j]:
-            a.grid(alpha=0.3, which="both")
+            a.set_xlim(f[0], f[-1])
+            a.grid(alpha=0.3, which="both", axis="x")
+            a.grid(alpha=0.3, which="major", axis="y")
     fig.suptitle("Bode diagrams of the linear plant along the travel")
     return fig
 
@@ -639,7 +712,8 @@ def step_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, t_end=
                        cmap="viridis"):
     """Step responses of a plant family, the trolley position as a colour scale.
 
-    Responses by :func:`control.step_response`, scaled to a step of ``amplitude``.
+    Exact zero-order-hold responses (the samples of :func:`control.step_response`;
+    python-control is not imported), scaled to a step of ``amplitude``.
 
     Parameters
     ----------
@@ -662,20 +736,18 @@ def step_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, t_end=
     -------
     matplotlib.figure.Figure
     """
-    import control
-
-    s, systems = _family_members(family)
+    s, members = _family_members(family)
     outputs = [outputs] if isinstance(outputs, str) else list(outputs)
     T = np.linspace(0.0, float(t_end), int(n))
     fig = _figure(4.8 * len(outputs) + 1.2, 3.6)
     ax = fig.subplots(1, len(outputs), squeeze=False)[0]
     colour = _colour_scale(fig, ax.tolist(), s, cmap)
     iu = _INPUT_UNITS.get(input, "u").replace("$^2$", "^2")
+    resps = [_step_responses(m, outputs, input, T) for m in members]
     for j, out in enumerate(outputs):
         unit, scale = _PLANT_UNITS.get(out, ("SI", 1.0))
-        for si, sys in zip(s, systems):
-            r = control.step_response(sys[[out], [input]], T=T)
-            ax[j].plot(r.time, scale * amplitude * np.asarray(r.outputs).ravel(), color=colour(si), lw=1.0)
+        for si, resp in zip(s, resps):
+            ax[j].plot(T, scale * amplitude * resp[out], color=colour(si), lw=1.0)
         ax[j].set(xlabel="t [s]", ylabel=f"{out} [{unit}]", title=f"{out} after a {amplitude:g} {iu} step of {input}")
         ax[j].grid(alpha=0.3)
     fig.suptitle("Step responses of the linear plant along the travel")
@@ -819,6 +891,40 @@ def figure_bytes(fig, fmt="png", *, dpi=100):
     meta = {"Date": None} if fmt == "svg" else None
     fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
     return buf.getvalue()
+
+
+def figure_images(fig, formats=("png", "svg"), *, dpi=100):
+    """Render a figure to several formats with its layout computed once.
+
+    The first format is drawn with the figure's layout engine (constrained layout: the
+    costly part, every tick label measured in two passes); the others reuse the axes
+    positions it set (the engine is switched off for them and restored afterwards), so
+    the files show the same layout.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    formats : sequence of {"png", "svg"}, optional
+        Output formats, in rendering order.
+    dpi : int, optional
+        Resolution of PNG output.
+
+    Returns
+    -------
+    dict of str to bytes
+    """
+    formats = list(formats)
+    out = {formats[0]: figure_bytes(fig, formats[0], dpi=dpi)} if formats else {}
+    if len(formats) > 1:
+        engine = fig.get_layout_engine()
+        fig.set_layout_engine("none")
+        try:
+            for fmt in formats[1:]:
+                out[fmt] = figure_bytes(fig, fmt, dpi=dpi)
+        finally:
+            fig.set_layout_engine(engine)
+    return out
 
 
 def save_figure(fig, path, *, dpi=110):
@@ -998,13 +1104,28 @@ class HTMLReport:
         caption : str, optional
             Caption under the figure.
         """
+        img = figure_images(fig, ("png", "svg") if self.svg else ("png",), dpi=self.dpi)
+        self.image(name, img["png"], img.get("svg"), caption=caption)
+
+    def image(self, name, png, svg=None, *, caption=None):
+        """Add a figure already rendered (by :func:`figure_images`, e.g. in another process).
+
+        Parameters
+        ----------
+        name : str
+            File stem of the PNG / SVG files (made unique).
+        png : bytes
+            The PNG (embedded in the page).
+        svg : bytes, optional
+            The SVG (written beside the page when the report keeps SVG).
+        caption : str, optional
+            Caption under the figure.
+        """
         stem = _slug(name)
         base, k = stem, 2
         while stem in self.figures:
             stem, k = f"{base}_{k}", k + 1
-        png = figure_bytes(fig, "png", dpi=self.dpi)
-        svg = figure_bytes(fig, "svg") if self.svg else None
-        self.figures[stem] = (png, svg)
+        self.figures[stem] = (png, svg if self.svg else None)
         b64 = base64.b64encode(png).decode("ascii")
         alt = html.escape(caption or stem)
         cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""
