@@ -20,11 +20,15 @@ PNG figures only (no SVG). Every number comes from a result object; the crane pa
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures as cf
 import dataclasses
 import importlib
 import importlib.util
 import json
 import math
+import multiprocessing as mp
+import os
 import sys
 import time
 from pathlib import Path
@@ -45,6 +49,9 @@ def add_arguments(p):
                    help="short simulations, the benchmark on the rigid crane only, PNG only (tests, a first look)")
     p.add_argument("--json", action="store_true", help="print the summary numbers as JSON instead of the text")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes working side by side (default: the available cores, at most 4; "
+                        "1: everything in this process, one stage after another)")
 
 
 class _Progress:
@@ -124,10 +131,143 @@ def _tagged(res, label, model):
 
 
 # ----------------------------------------------------------------------------------------
+# where the work runs: this process and a pool of forked workers on the other core(s)
+# ----------------------------------------------------------------------------------------
+def _workers_default():
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
+def _render(fn_name, args, kwargs, formats, dpi):
+    """Draw ``report.<fn_name>(*args, **kwargs)`` and render it (in a worker or here)."""
+    from .. import report as rp
+
+    return rp.figure_images(getattr(rp, fn_name)(*args, **kwargs), formats, dpi=dpi)
+
+
+def _bench_run(spec, plant):
+    """One design on one plant (a benchmark row), in a worker."""
+    return importlib.import_module("gantryctl.design").run_one(spec, plant)
+
+
+class _Jobs:
+    """The demo's work beside its own stages: benchmark runs first, then the figures.
+
+    With ``workers > 1`` a pool of that many forked processes takes the benchmark runs
+    at once and each figure as soon as its results exist and a worker is free; this
+    process runs the other studies meanwhile and renders the figures no worker has taken
+    (so neither core waits while there is work). With one worker everything runs here,
+    in order.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes (1: none, all in this process).
+    formats : sequence of str
+        Figure formats rendered ("png", "svg").
+    dpi : int
+        PNG resolution.
+    """
+
+    def __init__(self, workers, formats, dpi=100):
+        self.formats, self.dpi = tuple(formats), int(dpi)
+        self.n = int(workers)
+        self.pool = None
+        if self.n > 1 and "fork" in mp.get_all_start_methods():
+            # forked after the heavy imports: the workers share them instead of repeating them
+            self.pool = cf.ProcessPoolExecutor(max_workers=self.n, mp_context=mp.get_context("fork"))
+        self._pending = collections.deque()
+        self._busy = []
+        self.images = {}
+
+    def task(self, fn, *args):
+        """A future of ``fn(*args)``, started at once (in a worker when there is a pool)."""
+        if self.pool is not None:
+            f = self.pool.submit(fn, *args)
+            self._busy.append(f)
+            return f
+        f = cf.Future()
+        f.set_result(fn(*args))
+        return f
+
+    def figures(self, specs):
+        """Queue figures ``(name, report function name, args, kwargs)``, rendered to bytes."""
+        for name, fn_name, args, kwargs in specs:
+            self._pending.append((name, (fn_name, args, kwargs, self.formats, self.dpi)))
+        self._pump()
+
+    def _pump(self):
+        if self.pool is None:
+            return
+        self._busy = [f for f in self._busy if not f.done()]
+        while self._pending and len(self._busy) < self.n:
+            name, job = self._pending.popleft()
+            f = self.pool.submit(_render, *job)
+            self.images[name] = f
+            self._busy.append(f)
+
+    def _render_one_here(self):
+        name, job = self._pending.pop()  # the last queued: the workers take the first ones
+        self.images[name] = _render(*job)
+
+    def work_until(self, futures):
+        """Render queued figures here until every one of ``futures`` is done.
+
+        Parameters
+        ----------
+        futures : sequence of Future
+            Futures of :meth:`task`.
+        """
+        futures = list(futures)
+        while not all(f.done() for f in futures):
+            self._pump()
+            if self._pending:
+                self._render_one_here()
+            else:
+                cf.wait([f for f in futures if not f.done()] + [f for f in self._busy if not f.done()],
+                        return_when=cf.FIRST_COMPLETED)
+
+    def finish(self):
+        """Render every queued figure (here and on the workers) and return them.
+
+        Returns
+        -------
+        dict of str to dict
+            Rendered images by figure name (format -> bytes).
+        """
+        while True:
+            self._pump()
+            if self._pending:
+                self._render_one_here()
+                continue
+            left = [f for f in self.images.values() if isinstance(f, cf.Future) and not f.done()]
+            if not left:
+                break
+            cf.wait(left, return_when=cf.FIRST_COMPLETED)
+        return {k: (v.result() if isinstance(v, cf.Future) else v) for k, v in self.images.items()}
+
+    def close(self):
+        """Stop the workers (cancelling what has not started)."""
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
+# ----------------------------------------------------------------------------------------
 # the computations: numbers into ``data``, result objects into ``art`` (for the figures)
 # ----------------------------------------------------------------------------------------
-def compute(args, progress):
-    """Run every stage; return the summary numbers and the result objects."""
+def compute(args, progress, jobs=None):
+    """Run every stage; return the summary numbers and the result objects.
+
+    The benchmark runs are started first (on ``jobs``' workers, beside the other
+    studies); each study queues its figures on ``jobs`` as soon as its results exist
+    (rendered by :meth:`_Jobs.finish`). Returns when every number is known, with the
+    benchmark's closed-loop figure queued too.
+    """
+    jobs = jobs if jobs is not None else _Jobs(1, ("png",))
     from .. import __version__
     from ..cases import BangBang
     from ..fe.assemble import assemble, modal_analysis
@@ -140,6 +280,7 @@ def compute(args, progress):
     short = bool(args.short)
     data = {"gantryctl": __version__, "model": None, "short": short}
     art = {}
+    bench = _benchmark_start(jobs, short)
 
     progress.stage("1/6 modal analysis")
     model = load_model(args.model)
@@ -157,6 +298,7 @@ def compute(args, progress):
                      "m_eff_y": [_r(v) for v in modes.mass_shares[:, 1]],
                      "m_eff_z": [_r(v) for v in modes.mass_shares[:, 2]]}
     art.update(model=model, fem=fem, modes=modes)
+    jobs.figures(_figures_of("modes", art))
 
     crane = load_crane_params()                      # thesis Table 5.3
     crane6 = load_crane_params(variant="chapter6")   # chapter 6: m_p = 200 kg
@@ -179,6 +321,7 @@ def compute(args, progress):
         runs2[kind] = r
     data["case2"] = {"mass_kg": _r(crane.m_p), "speed_m_s": _r(speed), "dt_s": dt2, "runs": case2}
     art["case2"] = runs2
+    jobs.figures(_figures_of("case2", art))
 
     # -- case I ---------------------------------------------------------------------------
     t1 = 4.0 if short else 20.0
@@ -201,6 +344,7 @@ def compute(args, progress):
                       "max_abs_cp_y_mm": _r(1e3 * np.max(np.abs(r["cp_y"])))}
     data["case1"] = {"t_end_s": t1, "dt_s": dt, "theta0_deg": 5.0, "phi0_deg": 5.0, "runs": case1}
     art["case1"] = runs1
+    jobs.figures(_figures_of("case1", art))
 
     # -- case III -------------------------------------------------------------------------
     t3 = 14.0 if short else 30.0
@@ -232,15 +376,50 @@ def compute(args, progress):
         "static_cp_y_mm": _r(1e3 * static_peak),
     }
     art["case3"] = {"rigid": rr, "full": r3}
+    jobs.figures(_figures_of("case3", art))
 
     # -- linear plants --------------------------------------------------------------------
     progress.stage("5/6 linear plant along the travel")
     _linear(data, art, fem, crane6, s_cp, L, short)
+    jobs.figures(_figures_of("linear", art))
 
     # -- chapter 6 benchmark --------------------------------------------------------------
     progress.stage("6/6 chapter 6 controller benchmark")
-    data["benchmark"] = _benchmark(art, short)
+    jobs.work_until(bench.get("futures", ()))  # render figures here while the last runs end
+    data["benchmark"] = _benchmark_collect(bench, art)
+    jobs.figures(_figures_of("benchmark", art))
     return data, art
+
+
+def _figures_of(stage, art):
+    """The figures of one stage: ``(name, report function, args, kwargs)`` from ``art``."""
+    if stage == "modes":
+        return [("mode_shapes", "mode_shapes_figure", (art["fem"], art["modes"]),
+                 {"n": min(6, len(art["modes"].omega))})]
+    if stage == "case2":
+        return [("case2_cp", "moving_load_figure", (art["case2"],), {})]
+    if stage == "case1":
+        return [("case1_histories", "time_histories_figure", (art["case1"], ("theta", "phi", "cp_y")), {}),
+                ("case1_spectrum", "spectra_figure", (art["case1"], "theta"), {"fmax": 1.5})]
+    if stage == "case3":
+        return [("case3_histories", "time_histories_figure",
+                 (art["case3"], ("x_T", "theta", "f_drive", "x_T_ddot", "cp_x", "cp_y")), {}),
+                ("case3_spectrum", "spectra_figure", (art["case3"], "theta"), {"fmax": 1.5})]
+    if stage == "linear":
+        return [("bode_family", "bode_family_figure", (art["family"],), {"outputs": ("theta", "cp_x", "cp_y")}),
+                ("step_family", "step_family_figure", (art["family"],), {"outputs": ("x_T", "theta", "cp_y")}),
+                ("pole_migration", "pole_migration_figure", (art["migrations"],), {"swing_hz": art["swing_hz"]})]
+    if stage == "benchmark":
+        bm = art.get("benchmark")
+        if not bm or not bm["results"]:
+            return []
+        return [("benchmark_closed_loop", "closed_loop_figure", (bm["results"],),
+                 {"target": bm["target"], "styles": bm["styles"], "signals": ("x_T", "theta", "x_T_ddot", "cp_y")})]
+    raise ValueError(stage)
+
+
+#: Stages with figures, in report order.
+_FIGURE_STAGES = ("modes", "case2", "case1", "case3", "linear", "benchmark")
 
 
 def _linear(data, art, fem, crane6, s_cp, L, short):
@@ -280,8 +459,11 @@ def _swing_branch(m, f0):
     return fhz[:, j]
 
 
-def _benchmark(art, short):
-    """The chapter 6 benchmark through ``gantryctl.design``, if that module is installed."""
+def _benchmark_start(jobs, short):
+    """Start the chapter 6 benchmark runs on ``jobs`` (if ``gantryctl.design`` is installed).
+
+    One task per design and plant, the flexible runs first (they take longest).
+    """
     if importlib.util.find_spec("gantryctl.design") is None:
         return {"skipped": "gantryctl.design is not installed yet: the chapter 6 controller benchmark is left out"}
     design = importlib.import_module("gantryctl.design")
@@ -294,7 +476,25 @@ def _benchmark(art, short):
     # `gantryctl design benchmark`. --short: the rigid crane only, 12 s.
     keep = tuple(d for d in full.designs if d.basis == "thesis" and d.kind in _THESIS_KINDS) or full.designs[:3]
     bench = design.with_overrides(dataclasses.replace(full, designs=keep), {"t_end": 12.0 if short else 15.0})
-    rows = design.run_benchmark(bench, plants=("rigid",) if short else None)
+    plants = ("rigid",) if short else None
+    out = {"full": full, "keep": keep, "bench": bench}
+    if not hasattr(design, "run_one"):
+        out["rows"] = design.run_benchmark(bench, plants=plants)
+        return out
+    pairs = [(d, p) for d in bench.designs for p in (plants or d.scenario.plants)]
+    futures = [None] * len(pairs)
+    for i in sorted(range(len(pairs)), key=lambda i: pairs[i][1] == "rigid"):  # flexible first
+        futures[i] = jobs.task(_bench_run, *pairs[i])
+    out["futures"] = futures
+    return out
+
+
+def _benchmark_collect(started, art):
+    """The benchmark's numbers (and its results into ``art``) once its runs are done."""
+    if "skipped" in started:
+        return {"skipped": started["skipped"]}
+    full, keep, bench = started["full"], started["keep"], started["bench"]
+    rows = started.get("rows") or [f.result() for f in started["futures"]]
     scn = bench.scenario
     results = {r.label: r.result for r in rows if r.result is not None}
     metrics = {r.label: r.metrics for r in rows if r.metrics is not None}
@@ -383,9 +583,23 @@ def text_summary(data):
     return "\n".join(out)
 
 
-def build_report(data, art, out_dir):
-    """The HTML report of the demo: the tables from ``data``, the figures from ``art``."""
+def build_report(data, art, out_dir, images=None):
+    """The HTML report of the demo: the tables from ``data``, the figures from ``art``.
+
+    ``images`` (figure name -> format -> bytes, from :meth:`_Jobs.finish`) holds the
+    figures already rendered; by default they are drawn here from ``art``.
+    """
     from .. import report as rp
+
+    if images is None:
+        jobs = _Jobs(1, ("png",) if data["short"] else ("png", "svg"))
+        for stage in _FIGURE_STAGES:
+            jobs.figures(_figures_of(stage, art))
+        images = jobs.finish()
+
+    def figure(name, caption):
+        img = images[name]
+        rep.image(name, img["png"], img.get("svg"), caption=caption)
 
     rep = rp.HTMLReport(f"gantryctl demo: {data['model']}", svg=not data["short"],
                         subtitle=f"gantryctl {data['gantryctl']}; "
@@ -398,8 +612,7 @@ def build_report(data, art, out_dir):
               [[i + 1, f, t, a, b, c] for i, (f, t, a, b, c) in
                enumerate(zip(m["frequency_hz"], m["type"], m["m_eff_x"], m["m_eff_y"], m["m_eff_z"]))],
               caption="Natural frequencies, mode types, effective-mass shares", table_id="modes")
-    rep.figure(rp.mode_shapes_figure(art["fem"], art["modes"], n=min(6, len(art["modes"].omega))), "mode_shapes",
-               caption="The first mode shapes on the 3D frame")
+    figure("mode_shapes", "The first mode shapes on the 3D frame")
 
     c2 = data["case2"]
     rep.section("2. Load case II: moving loads",
@@ -407,7 +620,7 @@ def build_report(data, art, out_dir):
     rep.table(["load", "peak |uy(c_p)| [mm]", "static peak [mm]", "DAF [-]"],
               [[k, v["peak_cp_y_mm"], v["static_cp_y_mm"], v["daf"]] for k, v in c2["runs"].items()],
               table_id="case2")
-    rep.figure(rp.moving_load_figure(art["case2"]), "case2_cp", caption="c_p vertical displacement, dynamic and static")
+    figure("case2_cp", "c_p vertical displacement, dynamic and static")
 
     c1 = data["case1"]
     rep.section("3. Load case I: the crane at c_p, rigid vs flexible",
@@ -416,10 +629,8 @@ def build_report(data, art, out_dir):
     rep.table(["model", "f_theta [Hz]", "f_phi [Hz]", "max |theta - theta_rigid| [deg]", "max |uy(c_p)| [mm]"],
               [[k, v["f_theta_hz"], v["f_phi_hz"], v["max_abs_dtheta_deg"], v["max_abs_cp_y_mm"]]
                for k, v in c1["runs"].items()], table_id="case1")
-    rep.figure(rp.time_histories_figure(art["case1"], ("theta", "phi", "cp_y")), "case1_histories",
-               caption="Swing angles and the c_p deflection (rigid model dashed)")
-    rep.figure(rp.spectra_figure(art["case1"], "theta", fmax=1.5), "case1_spectrum",
-               caption="Spectrum of the in-plane swing, peaks labelled")
+    figure("case1_histories", "Swing angles and the c_p deflection (rigid model dashed)")
+    figure("case1_spectrum", "Spectrum of the in-plane swing, peaks labelled")
 
     c3 = data["case3"]
     rep.section("4. Load case III: a bang-bang move",
@@ -428,10 +639,8 @@ def build_report(data, art, out_dir):
     rep.table(["model", "final x_T [m]", "max |theta| [deg]", "max |ux(c_p)| [mm]", "max |uy(c_p)| [mm]", "DAF uy [-]"],
               [[k, v["final_x_T_m"], v["max_abs_theta_deg"], v["max_abs_cp_x_mm"], v["max_abs_cp_y_mm"], v["daf_cp_y"]]
                for k, v in c3["runs"].items()], table_id="case3")
-    rep.figure(rp.time_histories_figure(art["case3"], ("x_T", "theta", "f_drive", "x_T_ddot", "cp_x", "cp_y")),
-               "case3_histories", caption="Trolley, swing, drive force and c_p (rigid model dashed)")
-    rep.figure(rp.spectra_figure(art["case3"], "theta", fmax=1.5), "case3_spectrum",
-               caption="Spectrum of the swing during and after the move")
+    figure("case3_histories", "Trolley, swing, drive force and c_p (rigid model dashed)")
+    figure("case3_spectrum", "Spectrum of the swing during and after the move")
 
     li = data["linear"]
     rep.section("5. The linear plant along the travel",
@@ -443,10 +652,9 @@ def build_report(data, art, out_dir):
     rep.table(["parameter", "values", "swing frequency [Hz]"],
               [[p, f"{v['values'][0]:g}..{v['values'][-1]:g}", f"{min(v['swing_hz']):.6g}..{max(v['swing_hz']):.6g}"]
                for p, v in li["migration"].items()], caption="Swing pole over the sweeps", table_id="migration")
-    rep.figure(rp.bode_family_figure(art["family"], outputs=("theta", "cp_x", "cp_y")), "bode_family", caption="Bode diagrams, colour = trolley position")
-    rep.figure(rp.step_family_figure(art["family"], outputs=("x_T", "theta", "cp_y")), "step_family", caption="Step responses, colour = trolley position")
-    rep.figure(rp.pole_migration_figure(art["migrations"], swing_hz=art["swing_hz"]), "pole_migration",
-               caption="Poles along the travel, over payload mass and cable length")
+    figure("bode_family", "Bode diagrams, colour = trolley position")
+    figure("step_family", "Step responses, colour = trolley position")
+    figure("pole_migration", "Poles along the travel, over payload mass and cable length")
 
     b = data["benchmark"]
     rep.section("6. Chapter 6 controller benchmark")
@@ -464,10 +672,8 @@ def build_report(data, art, out_dir):
                    + [(run["metrics"] or {}).get(k) for k, _ in _BENCH_COLUMNS] for lab, run in b["runs"].items()],
                   caption="Transfer metrics of every design on every plant", table_id="benchmark")
         if bm["results"]:
-            rep.figure(rp.closed_loop_figure(bm["results"], target=bm["target"], styles=bm["styles"],
-                                             signals=("x_T", "theta", "x_T_ddot", "cp_y")),
-                       "benchmark_closed_loop",
-                       caption="Closed-loop transfers: one colour per design; rigid crane dashed, flexible solid")
+            figure("benchmark_closed_loop",
+                   "Closed-loop transfers: one colour per design; rigid crane dashed, flexible solid")
     rep.data(data)
     page = rep.write(out_dir)
     rdir = Path(out_dir) / "results"
@@ -478,20 +684,56 @@ def build_report(data, art, out_dir):
     return page
 
 
+def _preload(short):
+    """Import what every process needs before the workers are forked (they share it)."""
+    import matplotlib.figure  # noqa: F401
+    from matplotlib.backends import backend_agg, backend_svg  # noqa: F401
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401
+
+    from .. import report, simulate, simulators  # noqa: F401
+    if importlib.util.find_spec("gantryctl.design") is not None:
+        importlib.import_module("gantryctl.design")
+    # the linear plants are control.StateSpace objects and the PID designs use it: one import
+    # here instead of one in every process that needs it
+    import control  # noqa: F401
+
+
 def run(args):
     """Run ``gantryctl demo``."""
     from ..report import check_output_dir
 
     t0 = time.perf_counter()
     out = check_output_dir(args.out, field="--out")
-    prog = _Progress(7, enabled=not args.no_progress)
+    prog = _Progress(8, enabled=not args.no_progress)
+    workers = _workers_default() if args.workers is None else args.workers
+    if workers < 1:
+        from ..errors import GantryError
+
+        raise GantryError("need at least one worker", field="--workers", value=workers, expected=">= 1")
+    jobs = None
     try:
-        data, art = compute(args, prog)
+        prog.stage("0/6 loading")
+        _preload(args.short)
+        jobs = _Jobs(workers if workers > 1 else 1, ("png",) if args.short else ("png", "svg"))
+        data, art = compute(args, prog, jobs)
+        summary_s = round(time.perf_counter() - t0, 2)
+        if not args.json:
+            prog.stage("figures")
+            if prog.bar is not None:
+                prog.bar.clear()
+            print(text_summary(data), flush=True)
+            if "skipped" in data["benchmark"]:
+                print(f"note: {data['benchmark']['skipped']}", flush=True)
+        prog.stage("rendering the figures")
+        images = jobs.finish()
         prog.stage("writing the report")
-        page = build_report(data, art, out)
+        page = build_report(data, art, out, images)
     finally:
+        if jobs is not None:
+            jobs.close()
         prog.close()
     data["report"] = str(page)
+    data["summary_s"] = summary_s
     data["runtime_s"] = round(time.perf_counter() - t0, 2)
     data["stage_seconds"] = {k: v for k, v in prog.seconds.items() if k is not None}
     if args.json:
@@ -499,8 +741,5 @@ def run(args):
         if "skipped" in data["benchmark"]:
             print(f"note: {data['benchmark']['skipped']}", file=sys.stderr)
         return 0
-    print(text_summary(data))
-    if "skipped" in data["benchmark"]:
-        print(f"note: {data['benchmark']['skipped']}")
-    print(f"\nreport: {page}  (done in {data['runtime_s']:.1f} s)")
+    print(f"\nreport: {page}  (numbers in {summary_s:.1f} s, report done in {data['runtime_s']:.1f} s)")
     return 0
