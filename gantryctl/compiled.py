@@ -175,20 +175,61 @@ def _log(name, seconds):
             fh.write(f"compiled {name} in {seconds:.2f} s\n")
 
 
-def _compile(cc, src, lib, tmp, flags, name):
-    """Run the compiler on ``src`` in ``tmp`` and move the result to ``lib`` (path, or None)."""
-    try:
-        out = Path(tmp, lib.name)
-        t0 = time.perf_counter()
+class _FileLock:
+    """An exclusive POSIX record lock on ``path`` (a no-op where ``fcntl`` does not exist).
+
+    Processes that miss the same library at once (the demo's workers, two commands started
+    together) wait for the first one's compiler instead of running their own. A record lock
+    (``lockf``), not ``flock``: it belongs to the process, so a child forked while a
+    compiler thread holds it does not inherit it (with ``flock`` the child would share the
+    parent's lock and wait for itself).
+    """
+
+    def __init__(self, path):
+        self.path = path
+        self.fh = None
+
+    def __enter__(self):
         try:
-            subprocess.run([cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"],
-                           check=True, capture_output=True, timeout=600, cwd=tmp)
-        except (subprocess.SubprocessError, OSError) as exc:
-            warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
-            return None
-        _log(name, time.perf_counter() - t0)
-        os.replace(out, lib)  # atomic: another process sees the whole library or none
-        return lib
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return self
+        try:
+            self.fh = open(self.path, "a")
+            fcntl.lockf(self.fh.fileno(), fcntl.LOCK_EX)
+        except OSError:  # pragma: no cover - a cache on a file system without locks
+            if self.fh is not None:
+                self.fh.close()
+            self.fh = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.fh is not None:
+            self.fh.close()  # releases the lock
+        return False
+
+
+def _compile(cc, src, lib, tmp, flags, name):
+    """Run the compiler on ``src`` in ``tmp`` and move the result to ``lib`` (path, or None).
+
+    Under a lock file beside ``lib``: if another process made ``lib`` while this one
+    waited, its library is used and no compiler runs.
+    """
+    try:
+        with _FileLock(str(lib) + ".lock"):
+            if lib.exists():
+                return lib
+            out = Path(tmp, lib.name)
+            t0 = time.perf_counter()
+            try:
+                subprocess.run([cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"],
+                               check=True, capture_output=True, timeout=600, cwd=tmp)
+            except (subprocess.SubprocessError, OSError) as exc:
+                warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
+                return None
+            _log(name, time.perf_counter() - t0)
+            os.replace(out, lib)  # atomic: another process sees the whole library or none
+            return lib
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -118,6 +118,22 @@ def test_warm_lookup_generates_no_c_and_runs_no_compiler(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == ["cache"]
 
 
+def test_a_library_another_process_made_meanwhile_is_used_without_compiling(tmp_path, monkeypatch):
+    # two processes missing one library: the second waits on the lock file, then finds it
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path / "cache"))
+    lib = compiled.cache_dir() / "gantry_x_0123456789abcdef.so"
+    lib.write_bytes(b"made by the other process")
+    tmp = tmp_path / "work"
+    tmp.mkdir()
+
+    def forbidden(*a, **k):
+        raise AssertionError("compiled a library that was already there")
+
+    monkeypatch.setattr(compiled.subprocess, "run", forbidden)
+    assert compiled._compile("gcc", tmp / "x.c", lib, str(tmp), ("-O1",), "gantry_x") == lib
+    assert not tmp.exists()  # the private folder is removed all the same
+
+
 @pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
 def test_native_vector_and_native_equal_the_interpreter(tmp_path, monkeypatch):
     monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))

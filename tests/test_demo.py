@@ -156,7 +156,10 @@ def test_table_numbers_equal_the_json_output(demo):
             assert r[2] == fmt(mt.get("transfer_time_s")) and r[4] == fmt(mt.get("peak_swing_deg"))
     # the page carries the same summary, less what is only known after it was written
     embedded = page.scripts["summary"]
-    assert embedded == {k: v for k, v in data.items() if k not in ("report", "runtime_s", "stage_seconds")}
+    assert embedded == {k: v for k, v in data.items()
+                        if k not in ("report", "summary_s", "runtime_s", "stage_seconds")}
+    # the numbers (the printed summary) are known before the figures are all rendered
+    assert 0 < data["summary_s"] <= data["runtime_s"]
 
 
 def test_demo_numbers_against_their_references(demo):
