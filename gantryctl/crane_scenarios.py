@@ -76,6 +76,63 @@ def _check_keys(t, allowed, path):
                           expected="one of " + ", ".join(sorted(allowed)))
 
 
+def _crane_table(ct):
+    """The ``[scenario.crane]`` values (m_T, m_p, l_p, k required; g, c_theta, ... optional)."""
+    if not isinstance(ct, dict):
+        raise GantryError("missing crane table", field="scenario.crane", expected="m_T, m_p, l_p, k [, g, c_theta...]")
+    _check_keys(ct, {"m_T", "m_p", "l_p", "k", "g", "c_theta", "c_phi", "c_delta"}, "scenario.crane")
+    base_crane = dict(m_T=_num(ct, "m_T", path="scenario.crane", positive=True),
+                      m_p=_num(ct, "m_p", path="scenario.crane", positive=True),
+                      l_p=_num(ct, "l_p", path="scenario.crane", positive=True),
+                      k=_num(ct, "k", path="scenario.crane", positive=True))
+    for opt in ("g", "c_theta", "c_phi", "c_delta"):
+        if opt in ct:
+            base_crane[opt] = _num(ct, opt, path="scenario.crane", nonneg=True)
+    return base_crane
+
+
+def _initial_table(it):
+    """``[scenario.initial]``: swing angles [deg], trolley position, cable stretch, frame start."""
+    _check_table(it, "scenario.initial")
+    _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0", "frame"}, "scenario.initial")
+    init = {"theta0_deg": _num(it, "theta0_deg", 0.0, path="scenario.initial"),
+            "phi0_deg": _num(it, "phi0_deg", 0.0, path="scenario.initial")}
+    x0 = it.get("x0")
+    if x0 is not None:
+        x0 = _num(it, "x0", path="scenario.initial")
+    delta0 = it.get("delta0", "static")
+    if delta0 != "static" and (isinstance(delta0, bool) or not isinstance(delta0, (int, float))):
+        raise GantryError("must be a stretch [m] or \"static\"", field="scenario.initial.delta0", value=delta0,
+                          expected='a number [m] or "static"')
+    frame_start = it.get("frame", "static")
+    return init, x0, delta0, frame_start
+
+
+def _sweep_table(sweep):
+    """``[scenario.sweep]``: the swept parameter and its values (``(None, [None])``: no sweep)."""
+    if sweep is not None:
+        _check_table(sweep, "scenario.sweep")
+        _check_keys(sweep, {"parameter", "values"}, "scenario.sweep")
+        par = sweep.get("parameter")
+        if par not in SWEEPABLE:
+            raise GantryError("cannot sweep this parameter", field="scenario.sweep.parameter", value=par,
+                              expected=", ".join(SWEEPABLE))
+        vals = sweep.get("values")
+        if not isinstance(vals, list) or not vals:
+            raise GantryError("sweep values must be a non-empty list", field="scenario.sweep.values", value=vals)
+        for v in vals:
+            if par == "flexibility":
+                if not isinstance(v, str) or v not in FLEXIBILITIES:
+                    raise GantryError("unknown flexibility", field="scenario.sweep.values", value=v,
+                                      expected=", ".join(FLEXIBILITIES))
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise GantryError("sweep values must be finite numbers", field="scenario.sweep.values", value=v,
+                                  expected=f"numbers for {par}")
+    else:
+        par, vals = None, [None]
+    return par, vals
+
+
 def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
     """Runs of a case I/III scenario table (``[scenario]`` with ``case = "I"`` or ``"III"``).
 
@@ -98,30 +155,8 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
     case = sc.get("case")
     if case not in ("I", "III"):
         raise GantryError("a crane scenario is case I or III", field="scenario.case", value=case, expected="I or III")
-    ct = sc.get("crane")
-    if not isinstance(ct, dict):
-        raise GantryError("missing crane table", field="scenario.crane", expected="m_T, m_p, l_p, k [, g, c_theta...]")
-    _check_keys(ct, {"m_T", "m_p", "l_p", "k", "g", "c_theta", "c_phi", "c_delta"}, "scenario.crane")
-    base_crane = dict(m_T=_num(ct, "m_T", path="scenario.crane", positive=True),
-                      m_p=_num(ct, "m_p", path="scenario.crane", positive=True),
-                      l_p=_num(ct, "l_p", path="scenario.crane", positive=True),
-                      k=_num(ct, "k", path="scenario.crane", positive=True))
-    for opt in ("g", "c_theta", "c_phi", "c_delta"):
-        if opt in ct:
-            base_crane[opt] = _num(ct, opt, path="scenario.crane", nonneg=True)
-    it = sc.get("initial", {})
-    _check_table(it, "scenario.initial")
-    _check_keys(it, {"x0", "theta0_deg", "phi0_deg", "delta0", "frame"}, "scenario.initial")
-    init = {"theta0_deg": _num(it, "theta0_deg", 0.0, path="scenario.initial"),
-            "phi0_deg": _num(it, "phi0_deg", 0.0, path="scenario.initial")}
-    x0 = it.get("x0")
-    if x0 is not None:
-        x0 = _num(it, "x0", path="scenario.initial")
-    delta0 = it.get("delta0", "static")
-    if delta0 != "static" and (isinstance(delta0, bool) or not isinstance(delta0, (int, float))):
-        raise GantryError("must be a stretch [m] or \"static\"", field="scenario.initial.delta0", value=delta0,
-                          expected='a number [m] or "static"')
-    frame_start = it.get("frame", "static")
+    base_crane = _crane_table(sc.get("crane"))
+    init, x0, delta0, frame_start = _initial_table(sc.get("initial", {}))
     dr = sc.get("drive", {"kind": "fixed"})
     _check_table(dr, "scenario.drive")
     kind = dr.get("kind", "fixed")
@@ -154,27 +189,7 @@ def parse_crane_scenario(sc, frame_model, *, source="<dict>"):
                               expected="corrected, thesis or iterated")
     if "planar" in sc and not isinstance(sc["planar"], bool):
         raise GantryError("must be true or false", field="scenario.planar", value=sc["planar"], expected="a boolean")
-    sweep = sc.get("sweep")
-    if sweep is not None:
-        _check_table(sweep, "scenario.sweep")
-        _check_keys(sweep, {"parameter", "values"}, "scenario.sweep")
-        par = sweep.get("parameter")
-        if par not in SWEEPABLE:
-            raise GantryError("cannot sweep this parameter", field="scenario.sweep.parameter", value=par,
-                              expected=", ".join(SWEEPABLE))
-        vals = sweep.get("values")
-        if not isinstance(vals, list) or not vals:
-            raise GantryError("sweep values must be a non-empty list", field="scenario.sweep.values", value=vals)
-        for v in vals:
-            if par == "flexibility":
-                if not isinstance(v, str) or v not in FLEXIBILITIES:
-                    raise GantryError("unknown flexibility", field="scenario.sweep.values", value=v,
-                                      expected=", ".join(FLEXIBILITIES))
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise GantryError("sweep values must be finite numbers", field="scenario.sweep.values", value=v,
-                                  expected=f"numbers for {par}")
-    else:
-        par, vals = None, [None]
+    par, vals = _sweep_table(sc.get("sweep"))
     specs = []
     for fl in flex_list:
         if fl not in FLEXIBILITIES:

@@ -290,23 +290,7 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
     if not (math.isfinite(x_start) and -1e-9 * top.length <= x_start <= top.length * (1 + 1e-9)):
         raise GantryError("the trolley starts off the top beam", field="trajectory.x0", value=x_start,
                           expected=f"0 <= x0 <= {top.length:g} m along the top beam")
-    if t_end is None:
-        te = trajectory.exit_time(top.length)
-        if te is None:
-            raise GantryError("t_end is needed for this trajectory", field="t_end",
-                              expected="an end time [s] (only constant-velocity runs default to the beam exit)")
-        if te <= 0.0:
-            v = getattr(trajectory, "v", None)
-            raise GantryError("the trolley starts at a beam end moving off the beam: it leaves at once",
-                              field="trajectory.v", value=v,
-                              expected="a speed towards the beam (v > 0 from the left end, v < 0 from the right)")
-        t_end = te
-    try:
-        t_end = float(t_end)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field="t_end", value=t_end, expected=f">= dt = {dt:g} s") from None
-    if not math.isfinite(t_end) or t_end <= 0.0:
-        raise GantryError("end time must be finite and > 0", field="t_end", value=t_end, expected="> 0 s")
+    t_end = _case2_end_time(trajectory, top, t_end, dt)
     _check_dt_resolves_frame(model, dt)
     if t_end < dt * (1.0 - 1e-12):
         raise GantryError("end time shorter than one step", field="t_end", value=t_end,
@@ -318,40 +302,8 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
         raise GantryError("unknown initial condition", field="initial", value=initial, expected="rest or static")
     ns = int(math.floor(t_end / dt + 1e-9))
     t = dt * np.arange(ns + 1)
-    # the whole trajectory is checked before integrating: fail early, say where and when
-    x, xd, xdd = trajectory(t)
-    for name, arr in (("x_T", x), ("x_T_dot", xd), ("x_T_ddot", xdd)):
-        if not np.all(np.isfinite(arr)):
-            i = int(np.argmax(~np.isfinite(arr)))
-            raise GantryError(f"trajectory gives a non-finite {name} at t = {t[i]:.6g} s", field="trajectory",
-                              value=float(arr[i]), expected="finite values")
-    # a load that leaves the beam before t_end: the frame's free vibration is recorded after
-    tol = 1e-9 * top.length
-    off = np.flatnonzero((x < -tol) | (x > top.length + tol))
-    t_off = math.inf
-    if off.size:
-        i_off = int(off[0])
-        t_off = float(t[i_off])
-        if not np.all(np.isfinite(t)) or i_off == 0:
-            raise GantryError("the trolley starts off the top beam", field="trajectory.x0", value=float(x[0]),
-                              expected=f"0 <= x0 <= {top.length:g} m along the top beam")
-    on = t < t_off
-    x_on = np.where(on, x, np.clip(x, 0.0, top.length))
-    kel, _ = top.locate(x_on, t)
-    # damping
-    if rayleigh is not None:
-        try:
-            alpha, bcoef = (float(v) for v in rayleigh)
-        except (TypeError, ValueError):
-            raise GantryError("Rayleigh coefficients are two numbers", field="rayleigh", value=rayleigh,
-                              expected="(alpha [1/s], beta [s])") from None
-        if not (math.isfinite(alpha) and math.isfinite(bcoef)) or alpha < 0 or bcoef < 0:
-            raise GantryError("Rayleigh coefficients must be finite and >= 0", field="rayleigh",
-                              value=rayleigh, expected="(alpha >= 0 [1/s], beta >= 0 [s])")
-        omegas, zeta = (), None
-    else:
-        alpha, bcoef, omegas = rayleigh_damping(model, damping)
-        zeta = float(damping)
+    x, xd, xdd, t_off, on, x_on, kel = _case2_path(trajectory, top, t)
+    alpha, bcoef, omegas, zeta = _case2_damping(model, damping, rayleigh)
     consts = NewmarkConstants(dt, beta, gamma)
     M, K = model.Mff, model.Kff
     C = alpha * M + bcoef * K
@@ -397,6 +349,76 @@ def simulate_moving_load(frame_or_model, trajectory: Trajectory, *, mass=None, f
         snames, states = (), np.zeros((0, t.size))
     return SimulationResult(t, states, np.array(cols), np.zeros((0, t.size)), snames,
                             moving_load_output_names(labels), (), info)
+
+
+def _case2_end_time(trajectory, top, t_end, dt):
+    """The run's end [s]: given, or the beam exit of a constant-velocity trajectory."""
+    if t_end is None:
+        te = trajectory.exit_time(top.length)
+        if te is None:
+            raise GantryError("t_end is needed for this trajectory", field="t_end",
+                              expected="an end time [s] (only constant-velocity runs default to the beam exit)")
+        if te <= 0.0:
+            v = getattr(trajectory, "v", None)
+            raise GantryError("the trolley starts at a beam end moving off the beam: it leaves at once",
+                              field="trajectory.v", value=v,
+                              expected="a speed towards the beam (v > 0 from the left end, v < 0 from the right)")
+        t_end = te
+    try:
+        t_end = float(t_end)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field="t_end", value=t_end, expected=f">= dt = {dt:g} s") from None
+    if not math.isfinite(t_end) or t_end <= 0.0:
+        raise GantryError("end time must be finite and > 0", field="t_end", value=t_end, expected="> 0 s")
+    return t_end
+
+
+def _case2_path(trajectory, top, t):
+    """The trolley path on the time grid, checked finite, and where the load is on the beam.
+
+    Returns ``x, xd, xdd`` [m, m/s, m/s^2], the exit time ``t_off`` [s] (inf: never), the
+    mask ``on`` of steps with the load on the beam, the positions clipped to the beam and
+    the element under the load at each step.
+    """
+    # the whole trajectory is checked before integrating: fail early, say where and when
+    x, xd, xdd = trajectory(t)
+    for name, arr in (("x_T", x), ("x_T_dot", xd), ("x_T_ddot", xdd)):
+        if not np.all(np.isfinite(arr)):
+            i = int(np.argmax(~np.isfinite(arr)))
+            raise GantryError(f"trajectory gives a non-finite {name} at t = {t[i]:.6g} s", field="trajectory",
+                              value=float(arr[i]), expected="finite values")
+    # a load that leaves the beam before t_end: the frame's free vibration is recorded after
+    tol = 1e-9 * top.length
+    off = np.flatnonzero((x < -tol) | (x > top.length + tol))
+    t_off = math.inf
+    if off.size:
+        i_off = int(off[0])
+        t_off = float(t[i_off])
+        if not np.all(np.isfinite(t)) or i_off == 0:
+            raise GantryError("the trolley starts off the top beam", field="trajectory.x0", value=float(x[0]),
+                              expected=f"0 <= x0 <= {top.length:g} m along the top beam")
+    on = t < t_off
+    x_on = np.where(on, x, np.clip(x, 0.0, top.length))
+    kel, _ = top.locate(x_on, t)
+    return x, xd, xdd, t_off, on, x_on, kel
+
+
+def _case2_damping(model, damping, rayleigh):
+    """Rayleigh coefficients ``(alpha [1/s], beta [s])``, the fitted modes' omegas and zeta."""
+    if rayleigh is not None:
+        try:
+            alpha, bcoef = (float(v) for v in rayleigh)
+        except (TypeError, ValueError):
+            raise GantryError("Rayleigh coefficients are two numbers", field="rayleigh", value=rayleigh,
+                              expected="(alpha [1/s], beta [s])") from None
+        if not (math.isfinite(alpha) and math.isfinite(bcoef)) or alpha < 0 or bcoef < 0:
+            raise GantryError("Rayleigh coefficients must be finite and >= 0", field="rayleigh",
+                              value=rayleigh, expected="(alpha >= 0 [1/s], beta >= 0 [s])")
+        omegas, zeta = (), None
+    else:
+        alpha, bcoef, omegas = rayleigh_damping(model, damping)
+        zeta = float(damping)
+    return alpha, bcoef, omegas, zeta
 
 
 #: Fewest time steps per period of the frame's first mode [-]: a coarser step does not

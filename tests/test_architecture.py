@@ -23,7 +23,7 @@ LAYERS = {
     7: ["controllers", "controllers.base", "controllers.shaping", "controllers.pid", "controllers.fuzzy",
         "controllers.lqr", "controllers.mpc", "controllers.optimal", "controllers.codegen"],
     8: ["design", "sweep", "report"],
-    9: ["cli", "commands", "commands.*"],
+    9: ["cli", "__main__", "commands", "commands.*"],
 }
 
 
