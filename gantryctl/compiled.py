@@ -53,7 +53,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library",
-           "compile_count"]
+           "compile_count", "run_compiler"]
 
 _LOCK = threading.RLock()
 _LOADED = {}  # library path -> loaded casadi external
@@ -175,6 +175,30 @@ def _log(name, seconds):
             fh.write(f"compiled {name} in {seconds:.2f} s\n")
 
 
+def run_compiler(cmd, log, timeout):
+    """Run a compiler command, its output into the open file ``log``; raises on failure.
+
+    Started by ``posix_spawn`` (no pipe, not even subprocess's exec-error pipe; no
+    ``cwd``, absolute paths): a process forked by another thread while the compiler runs
+    (the demo's pool, a test) then holds no end of a pipe this thread reads, so the wait
+    here ends when the compiler does. With a pipe the fork's copy of its write end would
+    keep the read open, the compile lock held, and a child that waits for that lock would
+    deadlock with its parent.
+
+    Parameters
+    ----------
+    cmd : sequence of str
+        The command; ``cmd[0]`` an absolute path (``shutil.which``).
+    log : file
+        Open binary file for the compiler's stdout and stderr.
+    timeout : float
+        Seconds before the compiler is killed.
+    """
+    exe = cmd[0] if os.path.isabs(cmd[0]) else (shutil.which(cmd[0]) or cmd[0])
+    subprocess.run([exe, *cmd[1:]], check=True, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
+                   timeout=timeout, close_fds=False)
+
+
 class _FileLock:
     """An exclusive POSIX record lock on ``path`` (a no-op where ``fcntl`` does not exist).
 
@@ -221,11 +245,18 @@ def _compile(cc, src, lib, tmp, flags, name):
                 return lib
             out = Path(tmp, lib.name)
             t0 = time.perf_counter()
+            logf = Path(tmp, "cc.log")
             try:
-                subprocess.run([cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"],
-                               check=True, capture_output=True, timeout=600, cwd=tmp)
+                with open(logf, "wb") as log:
+                    run_compiler([cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"], log,
+                                 timeout=600)
             except (subprocess.SubprocessError, OSError) as exc:
-                warnings.warn(f"gantryctl: compiling {name} failed ({exc}); using the interpreted Function")
+                try:
+                    detail = logf.read_text(errors="replace").strip()[-500:]
+                except OSError:
+                    detail = ""
+                warnings.warn(f"gantryctl: compiling {name} failed ({exc}{': ' + detail if detail else ''}); "
+                              "using the interpreted Function")
                 return None
             _log(name, time.perf_counter() - t0)
             os.replace(out, lib)  # atomic: another process sees the whole library or none

@@ -360,8 +360,9 @@ def native_library(source, name):
                     with open(c, "w") as fh:
                         fh.write(source)
                     out = os.path.join(tmp, path.name)
-                    subprocess.run([cc, *KERNEL_FLAGS, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"], check=True,
-                                   capture_output=True, timeout=300)
+                    with open(os.path.join(tmp, "cc.log"), "wb") as log:  # no pipe: see run_compiler
+                        _compiled.run_compiler([cc, *KERNEL_FLAGS, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"],
+                                               log, timeout=300)
                     os.replace(out, path)
                 except (subprocess.SubprocessError, OSError):
                     path = None
