@@ -189,7 +189,7 @@ def scaling(repeats=5, steps=STEPS, ref_steps=400, refines=(1, 4, 16)):
                 return simulate_moving_load(fem, TRAJECTORY, dt=DT, t_end=ref_steps * DT, progress=False,
                                             method="refactor", **kw)
 
-            solver = fast().meta["solver"]
+            solver = fast().info["solver"]
             # the reference per step, scaled to the fast path's steps, alternated with it
             pt = paired_times(fast, slow, repeats, warmup=0)
             scale = steps / ref_steps

@@ -487,7 +487,13 @@ def run(settings: Settings, only=()):
     with threadpool_limits(limits=1):
         for b in chosen:
             print(f"running {b.name}: {b.description}", file=sys.stderr, flush=True)
-            rows.extend(_finish_row(b.name, r) for r in b.func(settings))
+            try:
+                rows.extend(_finish_row(b.name, r) for r in b.func(settings))
+            except Exception as exc:  # one broken entry must not lose the others' figures
+                import traceback
+
+                traceback.print_exc()
+                rows.append({"benchmark": b.name, "case": "FAILED", "notes": f"{type(exc).__name__}: {exc}"})
     return {
         "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine,

@@ -476,6 +476,19 @@ class _Recorder:
             return
         R = R.reshape(-1, R.shape[-1])
         n = R.shape[0]
+        if n == 1:  # a controller's sample: plain Python is cheaper than the array path
+            r = R[0]
+            c = float(r[-1])
+            self.count += 1
+            if self.pending:
+                self.held.append(c)
+                if np.isnan(self.left[0][0]):
+                    self.left[0] = np.array([c])
+            self.pending = self.count % self.every == 0
+            if self.pending:
+                self.blocks.append(r[:-1])
+                self.left.append(c)
+            return
         c = R[:, -1]
         if self.pending:  # the command held from the last recorded time on
             self.held.append(c[:1].copy())
@@ -494,10 +507,10 @@ class _Recorder:
 
     def result(self, info, energy):
         sim = self.sim
-        R = np.concatenate(self.blocks)
-        left = np.concatenate(self.left)
+        R = np.vstack(self.blocks)
+        left = np.concatenate([np.atleast_1d(v) for v in self.left])
         left[np.isnan(left)] = 0.0
-        held = np.concatenate(self.held + ([left[-1:]] if self.pending else []))
+        held = np.concatenate([np.atleast_1d(v) for v in self.held] + ([left[-1:]] if self.pending else []))
         time = np.arange(R.shape[0]) * sim.dt * self.every
         outputs, out_names = sim._outputs(R, left, energy)
         X = R[:, :len(sim.state_names)]
