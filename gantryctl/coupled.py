@@ -352,14 +352,7 @@ int gk_run(void** P, ci* I, double* D, int nsteps, const double* U9, const doubl
         /* q1 = y0 + Z_e c (four rows at a time), then the commit with the finiteness sum */
         if (I[I_HASZ]) zc_rows(n1, ns, (const double*)P[P_Z] + (size_t)e1 * n1 * ns, o + oc3, y0, q1);
         else apply_z(P, I, e1, o + oc3, q1);
-        for (i = 0; i < n1; i++) {
-            double an_ = a0 * q1[i] - hm[i];
-            v[i] += a6 * a[i];
-            v[i] += a7 * an_;
-            q[i] = q1[i];
-            a[i] = an_;
-            fin += q1[i] * 0.0;
-        }
+        fin += nm_commit(n1, q1, hm, a0, a6, a7, q, v, a);
         q[n] = v[n] = a[n] = an[n] = 0.0;
         for (j = 0; j < nxc; j++) xc[j] = xc1[j];
         I[I_E] = e1;

@@ -174,6 +174,23 @@ static void csr_affine(int nr, const int* restrict Sp, const int* restrict Si, c
     }
 }
 
+/* the Newmark commit of one step: a = a0 q1 - hm, v += a6 a_old + a7 a, q = q1; returns
+   sum(q1 * 0) (non-finite if any q1 is) for the step's finiteness check */
+static double nm_commit(int n1, const double* restrict q1, const double* restrict hm, double a0, double a6,
+                        double a7, double* restrict q, double* restrict v, double* restrict a) {
+    double fin = 0.0;
+    int i;
+    for (i = 0; i < n1; i++) {
+        double an_ = a0 * q1[i] - hm[i];
+        v[i] += a6 * a[i];
+        v[i] += a7 * an_;
+        q[i] = q1[i];
+        a[i] = an_;
+        fin += q1[i] * 0.0;
+    }
+    return fin;
+}
+
 /* q1[i] = y0[i] + sum_j Z[i][j] c[j] (rows 0..nr-1 of a row-major nr x ns block), four rows at
    a time, each row summed in order (the arithmetic of one row at a time) */
 static void zc_rows(int nr, int ns, const double* restrict Z, const double* restrict c, const double* restrict y0,
@@ -304,14 +321,7 @@ int gk_newmark(void** T, const ci* J, const double* D, int m, const int* elem, c
             q1[n] = 0.0;
             for (i = 0; i < n1; i++) q1[i] += y0[i];
         }
-        for (i = 0; i < n1; i++) {
-            double an_ = a0 * q1[i] - hm[i];
-            v[i] += a6 * a[i];
-            v[i] += a7 * an_;
-            q[i] = q1[i];
-            a[i] = an_;
-            fin += q1[i] * 0.0;
-        }
+        fin += nm_commit(n1, q1, hm, a0, a6, a7, q, v, a);
         q[n] = v[n] = a[n] = 0.0;
         for (j = 0; j < nout; j++) out[(size_t)k * nout + j] = q[outd[j]];
         if (states) for (i = 0; i < n; i++) states[(size_t)k * n + i] = q[i];
