@@ -40,7 +40,7 @@ def _load_make_golden():
 
 mg = _load_make_golden()
 
-#: Deliberate changes: {case name: {signal name (or "*"): "reason"}}; such signals are not
+#: Deliberate changes: {case name: {signal name: "reason"}}; such signals are not
 #: compared here (see the test below for the one listed).
 DELIBERATE_CHANGES: dict = {
     "scenario_case3_harmonic": {
@@ -163,8 +163,6 @@ def test_golden(name):
     assert meta["every"] == c.every
     new = mg.evaluate(c, meta["params"])
     skip = DELIBERATE_CHANGES.get(name, {})
-    if "*" in skip:
-        pytest.skip(f"deliberate change: {skip['*']}")
     missing = sorted(set(old) - set(new) - set(skip))
     assert not missing, f"signals no longer produced: {missing}"
     scales = _scales(old)
