@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import threading
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -54,6 +55,8 @@ from .newmark import (DENSE_MAX, KERNEL_FLAGS, NEWMARK_C, BandedCholesky, Moving
 __all__ = [
     "BandedCholesky",
     "NativeRoll",
+    "NativeMap",
+    "shared",
     "TopBeamSupport",
     "DirectSupport",
     "MovingNewmark",
@@ -501,11 +504,13 @@ _D = "a0 a1 a2 a3 a4 a5 a6 a7 dt length fmax amax vmax tau last0 last1 cf0 cf1 c
 class NativeRoll:
     """``n`` fixed steps of a compiled one-step Function in one native call, for any ``n``.
 
-    ``step(x, c, h) -> x_next`` (dense column vectors ``x`` and ``c``, scalar ``h``) is
-    packed into one input vector, compiled once (cached on disk by
-    :mod:`gantryctl.compiled`) and looped over in C (``gk_roll``): a sample of a
-    controller costs one ctypes call, whatever its number of steps, and no CasADi
-    interpretation.
+    ``step(x, c, h) -> x_next`` or ``step(x, c, h, p) -> x_next`` (dense column vectors
+    ``x``, ``c`` and ``p``, scalar ``h``) has ``(x, c, h)`` packed into one input vector,
+    is compiled once (cached on disk by :mod:`gantryctl.compiled`) and looped over in C
+    (``gk_roll``): a sample of a controller costs one ctypes call, whatever its number of
+    steps, and no CasADi interpretation. Parameters ``p`` are an input of the library,
+    not constants in it, so one library serves every parameter value (a sweep over the
+    payload compiles nothing new); each call points the library at the caller's ``p``.
 
     Parameters
     ----------
@@ -517,11 +522,19 @@ class NativeRoll:
 
     def __init__(self, step, name):
         self.nx, self.nc = step.size1_in(0), step.size1_in(1)
+        self.np = step.size1_in(3) if step.n_in() > 3 else 0
         xs = ca.MX.sym("vin", self.nx + self.nc + 1)
-        self.fun = ca.Function(name, [xs], [step(xs[:self.nx], xs[self.nx:self.nx + self.nc], xs[-1])])
+        args = [xs[:self.nx], xs[self.nx:self.nx + self.nc], xs[-1]]
+        ins = [xs]
+        if self.np:
+            ps = ca.MX.sym("p", self.np)
+            args.append(ps)
+            ins.append(ps)
+        self.fun = ca.Function(name, ins, [step(*args)])
         self._lib = _kernel()
         self._fut = _compiled.library(self.fun) if self._lib is not None else None
         self._tables = None
+        self._p = None
 
     def _bind(self):
         path = self._fut.result() if self._fut is not None else None
@@ -537,8 +550,11 @@ class NativeRoll:
         vin, out = np.zeros(self.nx + self.nc + 1), np.zeros(self.nx)
         argv, resv = (ctypes.c_void_p * n_arg)(), (ctypes.c_void_p * n_res)()
         argv[0], resv[0] = vin.ctypes.data, out.ctypes.data
+        if self._p is not None:
+            argv[1] = self._p.ctypes.data
         iw, w = np.zeros(n_iw, dtype=np.int64), np.zeros(n_w)
         self._keep = (dl, vin, out, argv, resv, iw, w)
+        self._argv = argv
         self._x0 = np.zeros(self.nx)
         self._I = np.array([self.nx, self.nc], dtype=np.int64)
         self._T = (ctypes.c_void_p * 10)(ctypes.cast(f, ctypes.c_void_p).value, ctypes.addressof(argv),
@@ -547,6 +563,17 @@ class NativeRoll:
         self._Ta, self._Ia = ctypes.addressof(self._T), self._I.ctypes.data
         self._grow(16)
         self._tables = True
+
+    def _use(self, p):
+        """Point the library's parameter input at ``p`` (kept alive while in use)."""
+        if not self.np:
+            return
+        if p is None or p.dtype != np.float64 or p.size != self.np or not p.flags.c_contiguous:
+            raise ValueError(f"{self.fun.name()} takes a contiguous float vector p of {self.np} parameters")
+        if p is not self._p:
+            self._p = p
+            if self._tables:
+                self._argv[1] = p.ctypes.data
 
     def _grow(self, n):
         self._X = np.zeros((n, self.nx))
@@ -560,7 +587,7 @@ class NativeRoll:
             self._bind()
         return self._tables is not False
 
-    def step1(self, x0, c, h):
+    def step1(self, x0, c, h, p=None):
         """One step from ``x0`` with input ``c`` (compiled loop only): a view of ``(1, nx)``.
 
         Parameters
@@ -571,18 +598,21 @@ class NativeRoll:
             Input of the step.
         h : float
             Step length [s].
+        p : ndarray, shape (np,), optional
+            Parameters (required when the step takes them).
 
         Returns
         -------
         ndarray
         """
+        self._use(p)
         self._C[0] = c
         self._x0[:] = x0
         if self._lib.gk_rollt(self._Ta, self._Ia, 1, h):
             raise SimulationError("the compiled step failed", field="state", value="step 0", expected="finite states")
         return self._X[:1]
 
-    def __call__(self, x0, C, h):
+    def __call__(self, x0, C, h, p=None):
         """States after each of the ``n`` steps, shape ``(n, nx)``.
 
         Parameters
@@ -593,6 +623,8 @@ class NativeRoll:
             Inputs of each step.
         h : float
             Step length [s].
+        p : ndarray, shape (np,), optional
+            Parameters (required when the step takes them).
 
         Returns
         -------
@@ -600,11 +632,13 @@ class NativeRoll:
             A view of the roll's own buffer (copy what you keep).
         """
         n = C.shape[1]
+        self._use(p)
         if not self.native:
             X = np.zeros((n, self.nx))
             x = np.asarray(x0, dtype=float).ravel()
+            extra = [p] if self.np else []
             for k in range(n):
-                x = np.asarray(self.fun(np.concatenate([x, C[:, k], [h]]))).ravel()
+                x = np.asarray(self.fun(np.concatenate([x, C[:, k], [h]]), *extra)).ravel()
                 X[k] = x
             return X
         if self._X.shape[0] < n:
@@ -616,6 +650,95 @@ class NativeRoll:
             raise SimulationError("the compiled step failed", field="state", value=f"step {status - 1}",
                                   expected="finite states")
         return self._X[:n]
+
+
+class NativeMap:
+    """``fun(row, p)`` over the rows of a matrix in one native call.
+
+    The roll loop of :class:`NativeRoll` with nothing carried from step to step: each
+    "step" reads its row and writes its output row. Post-processing (accelerations, drive
+    forces, energies, contact points over a whole record) is then one ctypes call, with
+    no CasADi ``map`` to build per record length.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        ``(row, p, h) -> out``: dense vectors ``row`` and ``p``, a scalar ``h`` (the time
+        step, for laws that need it).
+    name : str
+        Name of the compiled Function (a C identifier).
+    native : bool, optional
+        False evaluates ``fun`` in CasADi's interpreter (``map``): the reference path.
+    """
+
+    def __init__(self, fun, name, native=True):
+        self.fun = fun
+        self.n_out = fun.size1_out(0)
+        self.roll = None
+        if native:
+            y, r, h = ca.MX.sym("y", self.n_out), ca.MX.sym("r", fun.size1_in(0)), ca.MX.sym("h")
+            p = ca.MX.sym("p", fun.size1_in(1))
+            self.roll = NativeRoll(ca.Function(f"{name}_row", [y, r, h, p], [fun(r, p, h)]), name)
+
+    def __call__(self, R, p, h=0.0):
+        """Outputs of each row of ``R`` (shape ``(n, n_in)``): an array ``(n, n_out)``.
+
+        Parameters
+        ----------
+        R : ndarray, shape (n, n_in)
+            Rows.
+        p : ndarray
+            Parameters (contiguous float vector).
+        h : float, optional
+            Time step [s].
+
+        Returns
+        -------
+        ndarray
+        """
+        R = np.asarray(R, dtype=float)
+        n = R.shape[0]
+        if n == 0:
+            return np.zeros((0, self.n_out))
+        if self.roll is None:
+            return np.asarray(self.fun.map(n)(R.T, np.repeat(p[:, None], n, axis=1), h)).T.reshape(n, self.n_out)
+        return np.array(self.roll(np.zeros(self.n_out), R.T, float(h), p))
+
+
+_SHARED = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared(key, build, *, per_thread=True):
+    """One object per structural ``key`` (and thread): compiled rolls and maps, reused.
+
+    A roll's buffers are its own, so each thread gets its own object; the library under
+    it is loaded once. Parameter values are not part of the key (they are inputs of the
+    compiled code), so every run of a sweep shares one object.
+
+    Parameters
+    ----------
+    key : hashable
+        The structure: which equations, which drive limits are finite, which method.
+    build : callable
+        ``build() -> object`` when the key is new.
+    per_thread : bool, optional
+        False shares the object between threads (immutable ones: Functions).
+
+    Returns
+    -------
+    object
+    """
+    k = (key, threading.get_ident()) if per_thread else (key,)
+    with _SHARED_LOCK:
+        obj = _SHARED.get(k)
+    if obj is None:
+        obj = build()
+        with _SHARED_LOCK:
+            if len(_SHARED) >= 128:
+                _SHARED.pop(next(iter(_SHARED)))
+            obj = _SHARED.setdefault(k, obj)
+    return obj
 
 
 # ----------------------------------------------------------------------------------------

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from .errors import GantryError, check_positive
 from .params import Drive
 
-__all__ = ["Drive", "drive_law", "plant_mode", "FixedTrolley", "BangBang", "Harmonic", "SampledForce", "Prescribed"]
+__all__ = ["Drive", "drive_law", "drive_parameters", "symbolic_drive", "plant_mode", "FixedTrolley", "BangBang", "Harmonic", "SampledForce", "Prescribed"]
 
 
 def plant_mode(drive: Drive):
@@ -70,18 +71,72 @@ def drive_law(drive: Drive, command, v, h, *, fmin=np.fmin, fmax=np.fmax):
         the end of the step).
     """
     def clip(x, lim):
-        return x if math.isinf(lim) else fmin(fmax(x, -lim), lim)
+        return x if _is_inf(lim) else fmin(fmax(x, -lim), lim)
 
     if drive.kind == "force":
         return clip(command, drive.f_max)
     if drive.kind == "acceleration":
         a = command
     else:  # velocity: first-order speed loop; tau = 0 reaches the command within one step
-        a = (command - v) / (h if drive.tau == 0.0 else fmax(drive.tau, h))
+        tau0 = isinstance(drive.tau, (int, float)) and drive.tau == 0.0
+        a = (command - v) / (h if tau0 else fmax(drive.tau, h))
     a = clip(a, drive.a_max)
-    if not math.isinf(drive.v_max):
+    if not _is_inf(drive.v_max):
         a = fmin(fmax(a, (-drive.v_max - v) / h), (drive.v_max - v) / h)
     return a
+
+
+def _is_inf(lim):
+    """True for a numeric infinite limit (a symbolic limit is finite by construction)."""
+    return isinstance(lim, (int, float)) and math.isinf(lim)
+
+
+def drive_parameters(drive: Drive):
+    """The drive's finite limits, as the parameters of a compiled step.
+
+    A compiled step takes these as inputs rather than constants, so one library serves
+    every limit value (a sweep over ``a_max`` compiles nothing new); which limits are
+    finite is structure and is in the names.
+
+    Parameters
+    ----------
+    drive : Drive
+        The drive.
+
+    Returns
+    -------
+    names : tuple of str
+        The finite limits, of ``("f_max", "a_max", "v_max", "tau")`` in that order
+        (``tau`` when a velocity drive has a speed loop).
+    values : numpy.ndarray
+        Their values [N, m/s^2, m/s, s].
+    """
+    names = tuple(n for n in ("f_max", "a_max", "v_max") if not math.isinf(getattr(drive, n)))
+    if drive.kind == "velocity" and drive.tau != 0.0:
+        names += ("tau",)
+    return names, np.array([getattr(drive, n) for n in names], dtype=float)
+
+
+def symbolic_drive(drive: Drive, values):
+    """A stand-in of ``drive`` for :func:`drive_law` whose finite limits are ``values``.
+
+    Parameters
+    ----------
+    drive : Drive
+        The drive (kind, and which limits are finite).
+    values : casadi.SX or casadi.MX
+        One entry per name of :func:`drive_parameters`, in its order.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        ``kind``, ``f_max``, ``a_max``, ``v_max``, ``tau``.
+    """
+    names, _ = drive_parameters(drive)
+    sym = SimpleNamespace(kind=drive.kind, f_max=math.inf, a_max=math.inf, v_max=math.inf, tau=0.0)
+    for i, n in enumerate(names):
+        setattr(sym, n, values[i])
+    return sym
 
 
 # ----------------------------------------------------------------------------------------

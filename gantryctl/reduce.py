@@ -401,32 +401,37 @@ class _Core:
             self._integrators[key] = fun
             return fun
 
-    def native_roll(self, method, p, substeps=1):
-        """The step ``(x, u, dt) -> x_next`` with the parameters ``p`` built in, compiled and
-        looped natively (:class:`~gantryctl.coupled.NativeRoll`), or None without a compiler.
+    def native_roll(self, method, substeps=1):
+        """The step ``(x, u, dt, p) -> x_next`` compiled and looped natively
+        (:class:`~gantryctl.coupled.NativeRoll`), or None without a compiler.
 
-        Cached for the last few ``p``; the library itself is cached on disk.
+        The parameters are an input (one library for every parameter value); one roll
+        per method, substeps and thread. The library itself is cached on disk.
         """
-        from .coupled import NativeRoll
+        from .coupled import NativeRoll, shared
 
-        pv = np.ascontiguousarray(p, dtype=float).ravel()
-        key = ("native_roll", method, int(substeps), pv.tobytes())
-        with self._lock:
-            cache = self._integrators.setdefault("native_roll", {})
-            roll = cache.get(key)
-            if roll is None:
-                step = self.step(method, False)
-                x, u, h = ca.MX.sym("x", self.n_x), ca.MX.sym("u", 3), ca.MX.sym("dt")
-                xk = x
-                for _ in range(int(substeps)):
-                    xk = step(xk, u, ca.DM(pv), h / substeps)
-                roll = NativeRoll(ca.Function("reduced_step_p", [x, u, h], [xk]),
-                                  f"gantry_reduced_{self.n}_{self.ne}_{method}")
-                roll = roll if roll.native else False
-                if len(cache) >= 8:
-                    cache.pop(next(iter(cache)))
-                cache[key] = roll
-        return roll or None
+        def build():
+            step = self.step(method, False)
+            x, u, h, pv = ca.MX.sym("x", self.n_x), ca.MX.sym("u", 3), ca.MX.sym("dt"), ca.MX.sym("p", self.n_p)
+            xk = x
+            for _ in range(int(substeps)):
+                xk = step(xk, u, pv, h / substeps)
+            roll = NativeRoll(ca.Function("reduced_step_p", [x, u, h, pv], [xk]),
+                              f"gantry_reduced_{self.n}_{self.ne}_{method}")
+            return roll if roll.native else False
+
+        return shared(("reduced_roll", id(self), method, int(substeps)), build) or None
+
+    def contact_map(self):
+        """Compiled ``contact`` over the rows of a state matrix (:class:`~gantryctl.coupled.NativeMap`)."""
+        from .coupled import NativeMap, shared
+
+        def build():
+            x, p, h = ca.MX.sym("x", self.n_x), ca.MX.sym("p", self.n_p), ca.MX.sym("h")
+            return NativeMap(ca.Function("reduced_contact", [x, p, h], [self.contact(x, p)]),
+                             f"gantry_reduced_contact_{self.n}_{self.ne}")
+
+        return shared(("reduced_contact", id(self)), build)
 
     def integrator_fixed_p(self, n_steps, substeps, jit, method, p):
         """``(x0, U, dt) -> X`` like :meth:`integrator` with the parameters ``p`` built in.
@@ -797,8 +802,10 @@ class ReducedPlant:
             cols[f"{nm}_dot"] = X2[:, nq + j]
         need_contact = any(nm in ("u_T", "v_T", "w_T", "x_p", "y_p", "z_p") for nm in self.output_names)
         if need_contact:
-            fun = self.core.contact.map(X2.shape[0]) if X2.shape[0] > 1 else self.core.contact
-            Cv = np.asarray(fun(X2.T, self.p)).reshape(6, -1)
+            if X2.shape[0] > 1:
+                Cv = self.core.contact_map()(X2, np.ascontiguousarray(self.p, dtype=float)).T
+            else:
+                Cv = np.asarray(self.core.contact(X2.T, self.p)).reshape(6, -1)
             for k, nm in enumerate(("u_T", "v_T", "w_T", "x_p", "y_p", "z_p")):
                 cols[nm] = Cv[k]
         if self._node_labels:
@@ -1045,11 +1052,12 @@ class ReducedPlant:
         X[0] = x0
         k = 0
         xk = x0
-        roll = self.core.native_roll(method, p, substeps) if native else None
+        roll = self.core.native_roll(method, substeps) if native else None
+        pc = np.ascontiguousarray(p, dtype=float)
         while k < N:
             m = min(chunk, N - k)
             if roll is not None:
-                Xc = roll(xk, U[:, k:k + m], dt).T.copy()
+                Xc = roll(xk, U[:, k:k + m], dt, pc).T.copy()
             else:
                 Xc = np.asarray(self.core.integrator_fixed_p(m, substeps, jit, method, p)(xk, U[:, k:k + m], dt))
             X[k + 1:k + 1 + m] = Xc.T

@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from . import __version__
-from .drives import drive_law, plant_mode
+from .drives import drive_law, drive_parameters, plant_mode, symbolic_drive
 from .eom import CraneParams, build_crane_model, rigid_field, static_stretch
 from .errors import GantryError, SimulationError, check_positive
 from .guards import check_result, check_run_size, check_swing_step
@@ -402,32 +402,66 @@ class Simulator(abc.ABC):
         if X.shape[0] == 1:
             return None if -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9) else 0
         xT = X[:, 0]
+        if xT.min() >= -1e-9 * L and xT.max() <= L * (1 + 1e-9):  # the common case, without an index search
+            return None
         off = np.flatnonzero((xT < -1e-9 * L) | (xT > L * (1 + 1e-9)))
         return int(off[0]) if off.size else None
 
     def _native_roll(self):
-        """The compiled roll of :meth:`_roll_step` (:class:`~gantryctl.coupled.NativeRoll`), or None."""
+        """The compiled roll of :meth:`_roll_step` (:class:`~gantryctl.coupled.NativeRoll`), or None.
+
+        One roll per structure (:meth:`_structure`) and thread, shared by every simulator
+        of that structure: the parameters (:meth:`_roll_params`) are an input of the
+        compiled step, so a new payload or drive limit compiles and builds nothing.
+        """
         nr = getattr(self, "_nroll", None)
         if nr is None:
-            from .coupled import NativeRoll
+            from .coupled import NativeRoll, shared
 
-            nr = NativeRoll(self._roll_step(), f"gantry_{self.kind}_step") if self.compile else False
+            nr = False
+            if self.compile:
+                nr = shared(("roll",) + self._structure(),
+                            lambda: NativeRoll(self._roll_step(), f"gantry_{self.kind}_step"))
             self._nroll = nr = nr if nr and nr.native else False
         return nr or None
 
+    def _structure(self):
+        """What the compiled step depends on besides its parameters (a hashable tuple)."""
+        raise NotImplementedError
+
     def _roll_step(self):
-        """The one-step Function ``(x, c, h) -> x_next`` the rolled steps repeat."""
-        return self._step_function()
+        """The one-step Function ``(x, c, h, pv) -> x_next`` the rolled steps repeat."""
+        raise NotImplementedError
+
+    def _roll_params(self):
+        """The parameter vector ``pv`` of :meth:`_roll_step` (cached)."""
+        pv = getattr(self, "_pv", None)
+        if pv is None:
+            pv = self._pv = np.ascontiguousarray(self._param_vector(), dtype=float)
+        return pv
+
+    def _step_function(self):
+        """The step ``(x, c, h) -> x_next`` with the parameters as constants (interpreted path)."""
+        if self._step1 is None:
+            from .coupled import shared
+
+            S = shared(("step",) + self._structure(), self._roll_step, per_thread=False)
+            x, c, h = (ca.MX.sym(n, S.size1_in(i)) for i, n in enumerate(("x", "c", "h")))
+            self._step1 = ca.Function(f"{self.kind}_step", [x, c, h], [S(x, c, h, ca.DM(self._roll_params()))])
+        return self._step1
 
     def _roll_rows(self, roll, x, C, k0, n, cmd_row):
-        """Rows of ``n`` rolled steps from grid index ``k0`` (chunks of 1000 steps)."""
+        """Rows of ``n`` rolled steps from grid index ``k0`` (chunks of 1000 steps): the
+        last state and an array ``(n, n_x + 1)`` of the states and their commands."""
         dt = self.dt
         rows = []
+        blocks = []
         k = 0
         nr = self._native_roll()
         while k < n:
             m = min(1000, n - k)
-            X = nr(x, C[:, k:k + m], dt) if nr is not None else np.asarray(roll(m)(x, C[:, k:k + m], dt)).T
+            X = nr(x, C[:, k:k + m], dt, self._roll_params()) if nr is not None else \
+                np.asarray(roll(m)(x, C[:, k:k + m], dt)).T
             if not np.isfinite(X).all():
                 i = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
                 raise SimulationError("the state became non-finite", field="state",
@@ -437,13 +471,17 @@ class Simulator(abc.ABC):
             R[:, -1] = cmd_row[k:k + m]
             i = self._first_off_beam(X)
             if i is not None:
+                for B in blocks:
+                    rows.extend(B)
                 raise _Truncated([*rows, *R[:i]], f"the trolley reached the end of the top beam "
                                                   f"(x_T = {X[i, 0]:.4g} m, 0..{self.length:g} m) at "
                                                   f"t = {(k0 + k + i + 1) * dt:.6g} s")
-            rows.extend(R)
+            blocks.append(R)
             x = R[-1, :-1]
             k += m
-        return x, rows
+        if not blocks:
+            return x, np.zeros((0, np.size(x) + 1))
+        return x, (blocks[0] if len(blocks) == 1 else np.vstack(blocks))
 
 
 class _Truncated(Exception):
@@ -471,7 +509,7 @@ class _Recorder:
         return state
 
     def add(self, rows):
-        R = np.asarray(rows, dtype=float)
+        R = rows if type(rows) is np.ndarray and rows.ndim == 2 else np.asarray(rows, dtype=float)
         if R.size == 0:
             return
         R = R.reshape(-1, R.shape[-1])
@@ -494,6 +532,13 @@ class _Recorder:
             self.held.append(c[:1].copy())
             if np.isnan(self.left[0][0]):
                 self.left[0] = c[:1].copy()
+        if self.every == 1:  # every row recorded: no index arithmetic
+            self.count += n
+            self.blocks.append(R[:, :-1])
+            self.left.append(c)
+            self.held.append(c[1:])
+            self.pending = True
+            return
         rec = np.flatnonzero((np.arange(self.count + 1, self.count + n + 1) % self.every) == 0)
         self.count += n
         if rec.size:
@@ -696,19 +741,43 @@ class RigidCrane(Simulator):
         return np.array(out, dtype=float)
 
     # -- compiled steps -------------------------------------------------------------------
-    def _step_function(self):
-        """RK4 with the drive law at the step start: ``(x, c (3 stages), h) -> x_next``."""
-        if self._step1 is None:
+    def _structure(self):
+        return ("rigid", id(self.model), self.drive.kind, drive_parameters(self.drive)[0])
+
+    def _param_vector(self):
+        return np.concatenate([self.p, self.ps, drive_parameters(self.drive)[1]])
+
+    def _split_params(self, pv):
+        """``(p, ps, drive)`` of a symbolic parameter vector."""
+        n_p, n_s = self.p.size, self.ps.size
+        return pv[:n_p], pv[n_p:n_p + n_s], symbolic_drive(self.drive, pv[n_p + n_s:])
+
+    def _roll_step(self):
+        """RK4 with the drive law at the step start: ``(x, c (3 stages), h, pv) -> x_next``."""
+        cm = self.model
+        x, c, h = ca.SX.sym("x", cm.n_x), ca.SX.sym("c", 3), ca.SX.sym("h")
+        pv = ca.SX.sym("pv", self._roll_params().size)
+        p, ps, drive = self._split_params(pv)
+        v = x[self._ixd]
+        u = [ca.vertcat(drive_law(drive, c[i], v, h, fmin=ca.fmin, fmax=ca.fmax), 0, 0) for i in range(3)]
+        x_next = rk_step(lambda xx, i: cm.rhs(xx, u[RK4_STAGE_SAMPLE[i]], p, ps)[0], x, h)
+        return ca.Function("rigid_step", [x, c, h, pv], [x_next])
+
+    def _post_map(self):
+        """Compiled ``(x; command) -> (x_T_ddot, f_drive, applied input, energy)`` over rows."""
+        from .coupled import NativeMap, shared
+
+        def build():
             cm = self.model
-            x = ca.SX.sym("x", cm.n_x)
-            c = ca.SX.sym("c", 3)
-            h = ca.SX.sym("h")
-            p, ps = ca.DM(self.p), ca.DM(self.ps)
-            v = x[self._ixd]
-            u = [ca.vertcat(drive_law(self.drive, c[i], v, h, fmin=ca.fmin, fmax=ca.fmax), 0, 0) for i in range(3)]
-            x_next = rk_step(lambda xx, i: cm.rhs(xx, u[RK4_STAGE_SAMPLE[i]], p, ps)[0], x, h)
-            self._step1 = ca.Function("rigid_step", [x, c, h], [x_next])
-        return self._step1
+            r, pv, h = ca.SX.sym("r", cm.n_x + 1), ca.SX.sym("pv", self._roll_params().size), ca.SX.sym("h")
+            p, ps, drive = self._split_params(pv)
+            x = r[:cm.n_x]
+            u0 = drive_law(drive, r[cm.n_x], x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax)
+            xd, fd = cm.rhs(x, ca.vertcat(u0, 0, 0), p, ps)
+            out = ca.vertcat(xd[self._ixd], fd, u0, cm.total_energy(x, p, ps))
+            return NativeMap(ca.Function("rigid_post", [r, pv, h], [out]), "gantry_rigid_post", self.compile)
+
+        return shared(("post", self.compile) + self._structure(), build)
 
     def _roll(self, n):
         fun = self._rolls.get(n)
@@ -731,7 +800,7 @@ class RigidCrane(Simulator):
     def _steps_held(self, state, k0, n, u):
         nr = self._native_roll() if n == 1 else None
         if nr is not None:  # one step a sample: the shortest path
-            X = nr.step1(state.x, u, self.dt)
+            X = nr.step1(state.x, u, self.dt, self._roll_params())
             L = self.length
             if math.isfinite(X.sum()) and (L is None or -1e-9 * L <= X[0, 0] <= L * (1 + 1e-9)):
                 row = np.empty((1, X.shape[1] + 1))
@@ -758,15 +827,10 @@ class RigidCrane(Simulator):
         return np.append(state.x, state.command)
 
     def _derived(self, X, cmd):
-        """``x_T_ddot`` [m/s^2] and ``f_drive`` [N] at states ``X`` under commands ``cmd``."""
-        cm = self.model
-        n = X.shape[0]
-        dt = self.dt
-        u0 = np.array([drive_law(self.drive, c, v, dt) for c, v in zip(cmd.tolist(), X[:, self._ixd].tolist())])
-        U = np.vstack([u0, np.zeros((2, n))])
-        F = cm.rhs.map(n)
-        xd, fd = F(X.T, U, np.repeat(self.p[:, None], n, axis=1), np.repeat(self.ps[:, None], n, axis=1))
-        return {"x_T_ddot": np.asarray(xd)[self._ixd], "f_drive": np.asarray(fd).ravel(), "applied": u0}
+        """``x_T_ddot`` [m/s^2], ``f_drive`` [N], the applied input and the energy [J] at
+        states ``X`` under commands ``cmd``."""
+        Y = self._post_map()(np.column_stack([X, cmd]), self._roll_params(), self.dt)
+        return {"x_T_ddot": Y[:, 0], "f_drive": Y[:, 1], "applied": Y[:, 2], "energy": Y[:, 3]}
 
     def _outputs(self, X, cmd, energy):
         d = self._derived(X, cmd)
@@ -774,11 +838,31 @@ class RigidCrane(Simulator):
         outs = [X, d["x_T_ddot"][:, None], d["f_drive"][:, None], np.zeros((n, 3))]
         names = self.output_names
         if energy:
-            E = self.model.total_energy.map(n)(X.T, np.repeat(self.p[:, None], n, axis=1),
-                                              np.repeat(self.ps[:, None], n, axis=1))
-            outs.append(np.asarray(E).reshape(-1, 1))
+            outs.append(d["energy"][:, None])
             names = names + ("energy",)
         return np.hstack(outs), names
+
+
+def frame_hash(frame):
+    """:func:`~gantryctl.result.params_hash` of a frame, computed once per frame object.
+
+    A frame is frozen (its assembly is cached on it the same way); hashing its arrays
+    took ~4 ms of every short run of a sweep.
+
+    Parameters
+    ----------
+    frame : Frame
+        The frame.
+
+    Returns
+    -------
+    str
+    """
+    h = frame.__dict__.get("_params_hash")
+    if h is None:
+        h = params_hash(frame)
+        object.__setattr__(frame, "_params_hash", h)  # a cache on the frozen frame, not a field
+    return h
 
 
 def crane_state(names, crane, initial: Initial, rigid_cable):
@@ -884,7 +968,7 @@ class ReducedCrane(Simulator):
                 "rigid_cable": self.plant.rigid_cable, "length": self.length,
                 "frequencies_hz": [] if b is None else [float(f) for f in b.frequencies_hz],
                 "frame": None if b is None else b.frame.name,
-                "frame_hash": None if b is None else params_hash(b.frame)}
+                "frame_hash": None if b is None else frame_hash(b.frame)}
 
     def initial_state(self, initial: Initial):
         """The plant state of ``initial``: frame undeformed (``"rest"``) or in static equilibrium.
@@ -955,13 +1039,41 @@ class ReducedCrane(Simulator):
             self._step1 = ca.Function("reduced_drive_step", [x, c, h], [step(x, u, ca.DM(self.plant.p), h)])
         return self._step1
 
+    def _structure(self):
+        return ("reduced", id(self.plant.core), self.method, self.drive.kind, drive_parameters(self.drive)[0])
+
+    def _param_vector(self):
+        return np.concatenate([self.plant.p, drive_parameters(self.drive)[1]])
+
+    def _split_params(self, pv):
+        """``(p, drive)`` of a symbolic parameter vector."""
+        n_p = self.plant.p.size
+        return pv[:n_p], symbolic_drive(self.drive, pv[n_p:])
+
     def _roll_step(self):
         # the interpreted path's JIT right-hand side cannot be generated as C: build the
         # compiled roll from the plain step (compiling it natively does what JIT did)
         step = self.plant.core.step(self.method, False)
         x, c, h = ca.MX.sym("x", self.plant.n_x), ca.MX.sym("c"), ca.MX.sym("h")
-        u = ca.vertcat(drive_law(self.drive, c, x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax), 0, 0)
-        return ca.Function("reduced_drive_step_c", [x, c, h], [step(x, u, ca.DM(self.plant.p), h)])
+        pv = ca.MX.sym("pv", self._roll_params().size)
+        p, drive = self._split_params(pv)
+        u = ca.vertcat(drive_law(drive, c, x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax), 0, 0)
+        return ca.Function("reduced_drive_step_c", [x, c, h, pv], [step(x, u, p, h)])
+
+    def _post_map(self):
+        """Compiled ``(x; command) -> (applied input, state derivative)`` over rows."""
+        from .coupled import NativeMap, shared
+
+        def build():
+            pl = self.plant
+            r, pv, h = ca.MX.sym("r", pl.n_x + 1), ca.MX.sym("pv", self._roll_params().size), ca.MX.sym("h")
+            p, drive = self._split_params(pv)
+            x = r[:pl.n_x]
+            u0 = drive_law(drive, r[pl.n_x], x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax)
+            out = ca.vertcat(u0, pl.core.rhs(x, ca.vertcat(u0, 0, 0), p))
+            return NativeMap(ca.Function("reduced_post", [r, pv, h], [out]), "gantry_reduced_post", self.compile)
+
+        return shared(("post", self.compile) + self._structure(), build)
 
     def _roll(self, n):
         fun = self._rolls.get(n)
@@ -1000,10 +1112,8 @@ class ReducedCrane(Simulator):
 
     def _derived(self, X, cmd):
         pl = self.plant
-        n = X.shape[0]
-        u0 = np.array([drive_law(self.drive, c, v, self.dt) for c, v in zip(cmd.tolist(), X[:, self._ixd].tolist())])
-        U = np.vstack([u0, np.zeros((2, n))])
-        xd = np.asarray(pl.core.rhs.map(n)(X.T, U, np.repeat(pl.p[:, None], n, axis=1)))
+        Y = self._post_map()(np.column_stack([X, cmd]), self._roll_params(), self.dt)
+        u0, xd = Y[:, 0], Y[:, 1:].T
         xdd = xd[self._ixd]
         if self.drive.kind == "force":
             fd = u0
@@ -1157,7 +1267,7 @@ class FECrane(Simulator):
         fr = self.fem.frame
         return {"flexibility": self.flexibility, "damping": self.damping, "coupling": self.coupling,
                 "planar": self.planar, "length": self.length, "n_free": int(self.sim.n), "frame": fr.name,
-                "frame_hash": params_hash(fr)}
+                "frame_hash": frame_hash(fr)}
 
     def _check_sample_time(self, Ts):
         r = Ts / self.dt

@@ -647,14 +647,39 @@ def check_output_dir(out):
     return d
 
 
-def _write_json_atomic(path, obj):
+def _start_method():
+    """Start method of the local worker processes: ``fork`` where the platform has it.
+
+    Forked after the first run, the workers start from this process's imports and caches
+    (the model, the modal basis, the loaded compiled libraries) instead of rebuilding them:
+    a spawned worker took ~1.5 s before its first run, a tenth of a 1000-run sweep of 16 ms
+    runs on 2 workers. ``spawn`` elsewhere (``GANTRYCTL_SWEEP_START=spawn`` forces it).
+    """
+    import multiprocessing as mp
+
+    want = os.environ.get("GANTRYCTL_SWEEP_START", "fork")
+    if want not in ("fork", "spawn"):
+        raise GantryError("unknown start method", field="GANTRYCTL_SWEEP_START", value=want,
+                          expected="fork or spawn")
+    return want if want in mp.get_all_start_methods() else "spawn"
+
+
+def _write_json_atomic(path, obj, *, sync=False):
+    """Write ``obj`` as JSON to a temporary file beside ``path`` and rename it over ``path``.
+
+    The rename makes an interrupted write leave the old file or none, never half a file.
+    ``sync`` also flushes it to the disk first (power loss). A run record is not synced:
+    that took 2 ms of every run, and a record a power loss leaves unreadable is skipped by
+    :func:`read_records`, so the run is simply done again.
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(obj, f, indent=1, sort_keys=True)
-            f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -963,7 +988,8 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
     out : str or pathlib.Path
         Output directory (created; checked writable before any run).
     workers : int, optional
-        Local processes (``concurrent.futures.ProcessPoolExecutor``, spawn start method);
+        Local processes (``concurrent.futures.ProcessPoolExecutor``; forked after the
+        first run where the platform allows, see :func:`_start_method`, else spawned);
         1 runs in this process. Default: the CPU count. With ``dask="local"``: the number
         of Dask worker processes (default 2); ignored for a remote scheduler.
     dask : str, optional
@@ -998,7 +1024,7 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
         raise GantryError("must be an integer >= 0", field="limit", value=limit, expected=">= 0")
     out = check_output_dir(out)
     kind = KINDS[sweep.kind]
-    _write_json_atomic(out / "sweep.json", {
+    _write_json_atomic(out / "sweep.json", sync=True, obj={
         "name": sweep.name, "description": sweep.description, "kind": sweep.kind, "source": sweep.source,
         "base_source": sweep.base_source, "parameters": [dataclasses.asdict(p) for p in sweep.parameters],
         "n_runs": len(sweep.runs), "keys": [r.key for r in sweep.runs], "gantryctl": __version__})
@@ -1052,8 +1078,12 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
                 from concurrent.futures.process import BrokenProcessPool
 
                 executor = "processes"
-                with ProcessPoolExecutor(max_workers=min(n_workers, len(jobs)),
-                                         mp_context=mp.get_context("spawn")) as pool:
+                method = _start_method()
+                if method == "fork":  # the first run warms this process; the workers inherit it
+                    finish(execute_run(jobs[0]))
+                    jobs = jobs[1:]
+                with ProcessPoolExecutor(max_workers=min(n_workers, max(len(jobs), 1)),
+                                         mp_context=mp.get_context(method)) as pool:
                     futs = [pool.submit(execute_run, j) for j in jobs]
                     try:
                         for f in cf_completed(futs):
