@@ -509,24 +509,15 @@ class _Recorder:
         return state
 
     def add(self, rows):
-        R = rows if type(rows) is np.ndarray and rows.ndim == 2 else np.asarray(rows, dtype=float)
+        if type(rows) is np.ndarray and rows.ndim == 2 and rows.shape[0] == 1:
+            return self._add1(rows[0])
+        R = np.asarray(rows, dtype=float)
         if R.size == 0:
             return
         R = R.reshape(-1, R.shape[-1])
         n = R.shape[0]
-        if n == 1:  # a controller's sample: plain Python is cheaper than the array path
-            r = R[0]
-            c = float(r[-1])
-            self.count += 1
-            if self.pending:
-                self.held.append(c)
-                if np.isnan(self.left[0][0]):
-                    self.left[0] = np.array([c])
-            self.pending = self.count % self.every == 0
-            if self.pending:
-                self.blocks.append(r[:-1])
-                self.left.append(c)
-            return
+        if n == 1:
+            return self._add1(R[0])
         c = R[:, -1]
         if self.pending:  # the command held from the last recorded time on
             self.held.append(c[:1].copy())
@@ -549,6 +540,19 @@ class _Recorder:
             self.pending = bool(nxt[-1] >= n)
         else:
             self.pending = False
+
+    def _add1(self, r):
+        """One row (a controller's sample at Ts = dt): plain Python is cheaper than arrays."""
+        c = r.item(-1)
+        self.count += 1
+        if self.pending:
+            self.held.append(c)
+            if math.isnan(self.left[0].item(0)):
+                self.left[0] = np.array([c])
+        self.pending = self.count % self.every == 0
+        if self.pending:
+            self.blocks.append(r[:-1])
+            self.left.append(c)
 
     def result(self, info, energy):
         sim = self.sim
@@ -1421,8 +1425,8 @@ class FECrane(Simulator):
         dt = self.dt
         _, _, C3, buf = nat.buffers(n)
         if held is not None:
-            C3[:n] = held
             if n == 1:  # one step a sample: the shortest path
+                C3[0] = held
                 done, why = st.advance(1, "c", self.drive, 0)
                 if why == "check":
                     st.check(st.k)
@@ -1430,10 +1434,10 @@ class FECrane(Simulator):
                     row = np.empty((1, buf.shape[1] + 1))
                     row[0, :-1] = buf[0].take(self._cols)
                     row[0, -1] = held
-                    x = row[0, 0]
-                    if not 0.0 <= x <= self.length:
+                    if not 0.0 <= row.item(0) <= self.length:
                         self._truncate_native(row, k0)
                     return SimState((k0 + 1) * dt, st.xc.copy(), frame=st, command=held), row
+            C3[:n] = held
             fn = lambda t: held  # noqa: E731 (the Python fallback step)
         elif n == 1:
             t = k0 * dt
@@ -1515,6 +1519,8 @@ class FECrane(Simulator):
         idx = self._meas_idx.get(names)
         if idx is None:
             idx = self._meas_idx[names] = np.array([self.output_names.index(n) for n in names])
+        if idx.max() < len(state.frame.xc):  # crane states only: read them, build no row
+            return state.frame.xc[idx]
         return self._row(state)[idx]
 
     def _outputs(self, R, cmd, energy):
