@@ -1008,8 +1008,9 @@ class ReducedPlant:
         crane : CraneParams, optional
             Override the crane parameters.
         native : bool, optional
-            Run the steps in compiled code: the step with the parameters built in,
-            compiled once (cached on disk) and looped in C, one call per chunk
+            Run the steps in compiled code: the step (parameters as an input, so one
+            library serves every parameter value), compiled once (cached on disk) and
+            looped in C, one call per chunk
             (:class:`~gantryctl.coupled.NativeRoll`); False, or no C compiler, runs the
             ``mapaccum`` integrator in CasADi's virtual machine (``jit`` then compiles its
             right-hand side).

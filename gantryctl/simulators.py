@@ -920,9 +920,9 @@ class ReducedCrane(Simulator):
     jit : bool, optional
         JIT-compile the right-hand side (of the interpreted path).
     compile : bool, optional
-        Roll the steps between samples in compiled code (the whole step with the
-        parameters built in, one native call a sample for any number of steps; cached
-        on disk). False keeps CasADi's interpreted ``mapaccum``.
+        Roll the steps between samples in compiled code (one native call a sample for
+        any number of steps; one library per plant structure, cached on disk, whatever
+        the parameter values). False keeps CasADi's interpreted ``mapaccum``.
 
     Notes
     -----
