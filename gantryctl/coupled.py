@@ -85,6 +85,10 @@ NATIVE_CHUNK = 1000
 #: Compiler flags of the compiled coupling passes (CasADi C; -O1 compiles these long
 #: straight-line functions in a fraction of -O2's time for the same speed).
 PASS_FLAGS = ("-O1", *_isa_flags(), "-ffp-contract=off")
+#: Flags of the rolled steps (:class:`NativeRoll`): -O2 runs the reduced plant's DOP853
+#: step 1.4x faster than -O1 for ~15 % more compile time (measured on the 20-mode plant),
+#: with the same numbers (no contraction).
+ROLL_FLAGS = ("-O2", *_isa_flags(), "-ffp-contract=off")
 
 def _native_pass(fun, enabled):
     """A :class:`~gantryctl.compiled.NativeVectorFunction` of ``fun`` built with :data:`PASS_FLAGS`."""
@@ -518,9 +522,12 @@ class NativeRoll:
         The one-step Function.
     name : str
         Name of the compiled Function (a C identifier).
+    flags : sequence of str, optional
+        Compiler flags (default :data:`ROLL_FLAGS`).
     """
 
-    def __init__(self, step, name):
+    def __init__(self, step, name, flags=None):
+        self.flags = ROLL_FLAGS if flags is None else tuple(flags)
         self.nx, self.nc = step.size1_in(0), step.size1_in(1)
         self.np = step.size1_in(3) if step.n_in() > 3 else 0
         xs = ca.MX.sym("vin", self.nx + self.nc + 1)
@@ -532,7 +539,7 @@ class NativeRoll:
             ins.append(ps)
         self.fun = ca.Function(name, ins, [step(*args)])
         self._lib = _kernel()
-        self._fut = _compiled.library(self.fun) if self._lib is not None else None
+        self._fut = _compiled.library(self.fun, self.flags) if self._lib is not None else None
         self._tables = None
         self._p = None
 
