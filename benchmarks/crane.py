@@ -233,9 +233,9 @@ def crane_native_scaling(settings):
 @register("reduced_vs_scipy_compiled", "reduced 20-mode plant, 40 s: fixed-step native roll vs solve_ivp on the "
                                        "same compiled equations")
 def reduced_vs_scipy_compiled(settings):
-    """Rows: gantryctl's reduced plant (parameters built in, compiled step looped in C) vs the
-    best SciPy run on the *same* compiled right-hand side (a native ctypes call with the
-    parameters built in), at equal accuracy.
+    """Rows: gantryctl's reduced plant (compiled step looped in C) vs the best SciPy run on
+    the *same* compiled right-hand side (a native ctypes call with the parameters built
+    in), at equal accuracy, timed alternately.
 
     Case III driven by a force (``benchmarks.linearize._scenario("force")``): 20 modes,
     Rayleigh 0.5 %, Table 5.3 crane, 40 s. Accuracy: max relative error of theta and c_p
@@ -283,7 +283,7 @@ def reduced_vs_scipy_compiled(settings):
     for method in ("DOP853", "RK45"):
         for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
             X, t, nfev = scipy_run(method, rtol)
-            scipy.append((max(_errors(plant, X, ref)), t, f"{method} rtol {rtol:g} ({nfev} evals)"))
+            scipy.append((max(_errors(plant, X, ref)), t, f"{method} rtol {rtol:g} ({nfev} evals)", method, rtol))
 
     def inputs(dt):
         N = int(round(T / dt))
@@ -298,16 +298,17 @@ def reduced_vs_scipy_compiled(settings):
             plant.simulate(x0, U[:, :10], dt=dt, method=method)  # compile (cached on disk)
             X = plant.simulate(x0, U, dt=dt, method=method).states.T[::int(round(grid / dt))]
             err = max(_errors(plant, X, ref))
-            t = median_time(lambda: plant.simulate(x0, U, dt=dt, method=method), settings.repeats)
             ok = [s for s in scipy if s[0] <= err]
             row = {"case": f"reduced {N_MODES} modes, {T:g} s, {method} dt={dt * 1e3:.3g} ms (native roll)",
-                   "dofs": nx, "time_s": t, "error": err, "steps": U.shape[1]}
-            if ok:
+                   "dofs": nx, "error": err, "steps": U.shape[1]}
+            ours = (lambda U=U, dt=dt, method=method: plant.simulate(x0, U, dt=dt, method=method))
+            if ok:  # the fastest SciPy run this accurate, then timed alternately with ours
                 best = min(ok, key=lambda s: s[1])
-                row.update(baseline=f"solve_ivp {best[2]}, same compiled rhs", baseline_time_s=best[1],
-                           baseline_error=best[0],
+                pt = paired_times(ours, lambda b=best: scipy_run(b[3], b[4]), settings.repeats, warmup=0)
+                row.update(**pt.row(), baseline=f"solve_ivp {best[2]}, same compiled rhs", baseline_error=best[0],
                            notes=f"error {err:.1e} vs SciPy {best[0]:.1e}")
             else:
+                row["time_s"] = median_time(ours, settings.repeats)
                 row["notes"] = f"error {err:.1e}: no SciPy run (DOP853/RK45, rtol >= 1e-10) this accurate"
             rows.append(row)
     return rows
