@@ -79,6 +79,23 @@ def test_local_and_dask_give_identical_tables(local_and_dask):
 
 
 
+def test_forked_and_spawned_workers_give_identical_tables(tmp_path, monkeypatch):
+    """Forked workers (after a first run in this process) and spawned ones: same table."""
+    sw = _free_swing(base={"t_end": 2.0}, grid={"crane.m_p": [100.0, 400.0], "crane.l_p": [1.0, 2.0, 3.0]})
+    forked = run_sweep(sw, tmp_path / "fork", workers=2, progress=False, plots=False)
+    monkeypatch.setenv("GANTRYCTL_SWEEP_START", "spawn")
+    spawned = run_sweep(sw, tmp_path / "spawn", workers=2, progress=False, plots=False)
+    assert forked.executed == spawned.executed == 6
+    assert forked.files["csv"].read_bytes() == spawned.files["csv"].read_bytes()
+    pf = [r["pid"] for r in read_records(forked.out).values()]
+    ps = [r["pid"] for r in read_records(spawned.out).values()]
+    assert pf.count(os.getpid()) == 1 and len(set(pf)) >= 2  # the warm-up run here, the rest in workers
+    assert os.getpid() not in ps
+    monkeypatch.setenv("GANTRYCTL_SWEEP_START", "vfork")
+    with pytest.raises(GantryError, match="GANTRYCTL_SWEEP_START"):
+        run_sweep(sw, tmp_path / "bad", workers=2, progress=False, plots=False)
+
+
 def test_records_carry_wall_and_cpu_time_of_each_run(local_and_dask):
     for res in local_and_dask[1:]:
         assert len(res.run_seconds) == len(res.run_cpu_seconds) == 24
