@@ -1023,19 +1023,7 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
         raise GantryError("must be an integer >= 0", field="limit", value=limit, expected=">= 0")
     out = check_output_dir(out)
-    kind = KINDS[sweep.kind]
-    _write_json_atomic(out / "sweep.json", sync=True, obj={
-        "name": sweep.name, "description": sweep.description, "kind": sweep.kind, "source": sweep.source,
-        "base_source": sweep.base_source, "parameters": [dataclasses.asdict(p) for p in sweep.parameters],
-        "n_runs": len(sweep.runs), "keys": [r.key for r in sweep.runs], "gantryctl": __version__})
-    records = read_records(out)
-    done = {k for k, r in records.items() if r["status"] == "ok" or not retry_failed}
-    todo = [r for r in sweep.runs if r.key not in done]
-    skipped = len(sweep.runs) - len(todo)
-    if limit is not None:
-        todo = todo[:limit]
-    jobs = [{"kind": sweep.kind, "run": kind.run, "index": r.index, "key": r.key, "params": r.params, "doc": r.doc}
-            for r in todo]
+    records, jobs, skipped = _plan(sweep, out, limit, retry_failed)
     run_seconds, run_cpu_seconds = [], []
     executor, n_workers = "serial", 1
     bar = _progress(progress, len(jobs), sweep.name)
@@ -1049,23 +1037,7 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
 
     try:
         if dask is not None:
-            executor = "dask"
-            client, cluster = _dask_client(dask, workers, dask_timeout)
-            try:
-                from dask.distributed import as_completed
-
-                n_workers = len(client.scheduler_info().get("workers", {})) or 1
-                futs = [client.submit(execute_run, j, key=f"gantryctl-sweep-{j['key']}-{os.getpid()}", pure=False)
-                        for j in jobs]
-                try:
-                    for f in as_completed(futs):
-                        finish(f.result())
-                finally:
-                    client.cancel(futs)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+            executor, n_workers = "dask", _run_on_dask(jobs, finish, dask, workers, dask_timeout)
         else:
             n_workers = int(workers or os.cpu_count() or 1)
             if n_workers == 1 or len(jobs) <= 1:
@@ -1073,28 +1045,8 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
                 for j in jobs:
                     finish(execute_run(j))
             else:
-                import multiprocessing as mp
-                from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
-                from concurrent.futures.process import BrokenProcessPool
-
                 executor = "processes"
-                method = _start_method()
-                if method == "fork":  # the first run warms this process; the workers inherit it
-                    finish(execute_run(jobs[0]))
-                    jobs = jobs[1:]
-                with ProcessPoolExecutor(max_workers=min(n_workers, max(len(jobs), 1)),
-                                         mp_context=mp.get_context(method)) as pool:
-                    futs = [pool.submit(execute_run, j) for j in jobs]
-                    try:
-                        for f in cf_completed(futs):
-                            finish(f.result())
-                    except BrokenProcessPool as exc:
-                        raise GantryError(f"a worker process died ({exc}); the finished runs are recorded, run the "
-                                          "sweep again to resume", field="workers", value=n_workers) from None
-                    except BaseException:
-                        for f in futs:
-                            f.cancel()
-                        raise
+                _run_on_processes(jobs, finish, n_workers)
     finally:
         bar.close()
         # the table always reflects what is on disk, also after an interruption
@@ -1106,6 +1058,71 @@ def run_sweep(sweep, out, *, workers=None, dask=None, limit=None, retry_failed=F
                        missing=len(sweep.runs) - len(table), files=files, seconds=_time.perf_counter() - t_start,
                        run_seconds=run_seconds, executor=executor, workers=n_workers,
                        run_cpu_seconds=run_cpu_seconds)
+
+
+def _plan(sweep, out, limit, retry_failed):
+    """Write ``sweep.json``; the records on disk, the jobs still to run and how many are skipped."""
+    kind = KINDS[sweep.kind]
+    _write_json_atomic(out / "sweep.json", sync=True, obj={
+        "name": sweep.name, "description": sweep.description, "kind": sweep.kind, "source": sweep.source,
+        "base_source": sweep.base_source, "parameters": [dataclasses.asdict(p) for p in sweep.parameters],
+        "n_runs": len(sweep.runs), "keys": [r.key for r in sweep.runs], "gantryctl": __version__})
+    records = read_records(out)
+    done = {k for k, r in records.items() if r["status"] == "ok" or not retry_failed}
+    todo = [r for r in sweep.runs if r.key not in done]
+    skipped = len(sweep.runs) - len(todo)
+    if limit is not None:
+        todo = todo[:limit]
+    jobs = [{"kind": sweep.kind, "run": kind.run, "index": r.index, "key": r.key, "params": r.params, "doc": r.doc}
+            for r in todo]
+    return records, jobs, skipped
+
+
+def _run_on_dask(jobs, finish, dask, workers, timeout):
+    """The jobs on a Dask cluster (``"local"`` or an address), each result to ``finish``;
+    returns the number of workers."""
+    client, cluster = _dask_client(dask, workers, timeout)
+    try:
+        from dask.distributed import as_completed
+
+        n_workers = len(client.scheduler_info().get("workers", {})) or 1
+        futs = [client.submit(execute_run, j, key=f"gantryctl-sweep-{j['key']}-{os.getpid()}", pure=False)
+                for j in jobs]
+        try:
+            for f in as_completed(futs):
+                finish(f.result())
+        finally:
+            client.cancel(futs)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return n_workers
+
+
+def _run_on_processes(jobs, finish, n_workers):
+    """The jobs on ``n_workers`` local processes (:func:`_start_method`), each result to ``finish``."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    method = _start_method()
+    if method == "fork":  # the first run warms this process; the workers inherit it
+        finish(execute_run(jobs[0]))
+        jobs = jobs[1:]
+    with ProcessPoolExecutor(max_workers=min(n_workers, max(len(jobs), 1)),
+                             mp_context=mp.get_context(method)) as pool:
+        futs = [pool.submit(execute_run, j) for j in jobs]
+        try:
+            for f in cf_completed(futs):
+                finish(f.result())
+        except BrokenProcessPool as exc:
+            raise GantryError(f"a worker process died ({exc}); the finished runs are recorded, run the "
+                              "sweep again to resume", field="workers", value=n_workers) from None
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
 
 
 # ----------------------------------------------------------------------------------------
