@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import GantryError, check_positive
+from .errors import GantryError, check_finite, check_positive
 
 __all__ = ["Peak", "spectrum", "dominant_frequencies", "peak_frequency", "daf", "summarize",
            "TransferMetrics", "transfer_metrics", "format_metrics_table"]
@@ -398,16 +398,6 @@ def _series(name, value, n=None):
     return arr
 
 
-def _finite_number(name, value, unit):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field=name, value=value, expected=f"a finite number [{unit}]") from None
-    if not math.isfinite(v):
-        raise GantryError("must be finite", field=name, value=value, expected=f"a finite number [{unit}]")
-    return v
-
-
 def _settling_time(t, e, tol, strict):
     """First time from which ``|e| <= tol`` (``< tol`` if strict) holds to the end.
 
@@ -482,6 +472,64 @@ def transfer_metrics(time, x_T, theta, *, target=None, x_start=None, theta_dot=N
         Missing target, arrays of the wrong shape or length, non-finite samples, time
         not strictly increasing, non-positive tolerances or omega.
     """
+    t = _check_time(time)
+    n = t.size
+    x = _series("x_T", x_T, n)
+    th = _series("theta", theta, n)
+    if target is None:
+        raise GantryError("target position is required", field="target", value=None,
+                          expected="a finite number [m]")
+    target = check_finite("target", target, unit="m")
+    x0 = float(x[0]) if x_start is None else check_finite("x_start", x_start, unit="m")
+    pos_tol = check_positive("pos_tol", pos_tol, unit="m")
+    swing_tol_deg = check_positive("swing_tol_deg", swing_tol_deg, unit="deg")
+    if omega is not None:
+        omega = check_positive("omega", omega, unit="rad/s")
+    thd, v, a, f = (_optional_series(nm, val, n) for nm, val in
+                    (("theta_dot", theta_dot), ("x_T_dot", x_T_dot), ("x_T_ddot", x_T_ddot), ("force", force)))
+    uu = None if u is None else _input_series(u, n)
+    c, cs = _cp_series(cp, cp_static, n)
+
+    nan = float("nan")
+    amp, method = _swing_amplitude(t, th, thd, omega)
+    t_pos, t_swing, residual = _settling(t, x - target, amp, pos_tol, math.radians(swing_tol_deg))
+    arrived = bool(math.isfinite(t_pos) and math.isfinite(t_swing))
+    if a is None and v is not None:
+        a = np.gradient(v, t, edge_order=2) if n >= 3 else np.gradient(v, t)
+    return TransferMetrics(
+        arrived=arrived,
+        transfer_time_s=float(max(t_pos, t_swing) - t[0] if arrived else nan),
+        position_time_s=float(t_pos - t[0]) if math.isfinite(t_pos) else nan,
+        peak_swing_deg=math.degrees(float(np.max(np.abs(th)))),
+        residual_swing_deg=residual,
+        residual_method=method,
+        overshoot_m=_overshoot(x, x0, target),
+        final_position_error_m=float(x[-1] - target),
+        peak_speed_ms=_peak(v),
+        peak_accel_ms2=_peak(a),
+        peak_force_N=_peak(f),
+        control_effort=nan if uu is None else _control_effort(uu, np.diff(t)),
+        peak_cp_m=_peak(c),
+        cp_daf=nan if cs is None else float(daf(c, cs)),
+        target_m=target,
+        pos_tol_m=pos_tol,
+        swing_tol_deg=swing_tol_deg,
+    )
+
+
+# -- the steps of transfer_metrics ---------------------------------------------------------
+def _check_time(time):
+    """The sample times as a float array: 1-D, finite, at least 2, strictly increasing.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s].
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     t = _series("time", time)
     n = t.size
     if n < 2:
@@ -491,94 +539,135 @@ def transfer_metrics(time, x_T, theta, *, target=None, x_start=None, theta_dot=N
         i = int(np.argmax(~(dt > 0)))
         raise GantryError("must be strictly increasing", field="time", value=(float(t[i]), float(t[i + 1])),
                           expected=f"time[{i + 1}] > time[{i}]")
-    x = _series("x_T", x_T, n)
-    th = _series("theta", theta, n)
-    if target is None:
-        raise GantryError("target position is required", field="target", value=None,
-                          expected="a finite number [m]")
-    target = _finite_number("target", target, "m")
-    x0 = float(x[0]) if x_start is None else _finite_number("x_start", x_start, "m")
-    pos_tol = check_positive("pos_tol", pos_tol, unit="m")
-    swing_tol_deg = check_positive("swing_tol_deg", swing_tol_deg, unit="deg")
-    swing_tol = math.radians(swing_tol_deg)
-    if omega is not None:
-        omega = check_positive("omega", omega, unit="rad/s")
-    thd = None if theta_dot is None else _series("theta_dot", theta_dot, n)
-    v = None if x_T_dot is None else _series("x_T_dot", x_T_dot, n)
-    a = None if x_T_ddot is None else _series("x_T_ddot", x_T_ddot, n)
-    f = None if force is None else _series("force", force, n)
-    if u is not None:
-        uu = np.asarray(u, dtype=float)
-        if uu.ndim == 2:
-            cols = [_series(f"u[:, {k}]", uu[:, k], n) for k in range(uu.shape[1])]
-            uu = np.column_stack(cols) if cols else np.zeros((n, 0))
-        else:
-            uu = _series("u", uu, n)
+    return t
+
+
+def _optional_series(name, value, n):
+    """``None``, or ``value`` checked by :func:`_series` to ``n`` finite samples."""
+    return None if value is None else _series(name, value, n)
+
+
+def _input_series(u, n):
+    """The controller input(s) as ``(n,)`` or ``(n, m)``, each column checked like a signal.
+
+    Parameters
+    ----------
+    u : array_like, shape (n,) or (n, m)
+        Input(s) as logged.
+    n : int
+        Number of samples.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    uu = np.asarray(u, dtype=float)
+    if uu.ndim != 2:
+        return _series("u", uu, n)
+    cols = [_series(f"u[:, {k}]", uu[:, k], n) for k in range(uu.shape[1])]
+    return np.column_stack(cols) if cols else np.zeros((n, 0))
+
+
+def _cp_series(cp, cp_static, n):
+    """The dynamic c_p displacement and its static reference (a history or one peak value).
+
+    Parameters
+    ----------
+    cp : array_like or None
+        Dynamic displacement [m], shape ``(n,)``.
+    cp_static : float or array_like or None
+        Static displacement [m]: one number or shape ``(n,)``; needs ``cp``.
+    n : int
+        Number of samples.
+
+    Returns
+    -------
+    tuple of (numpy.ndarray or None, numpy.ndarray or None)
+    """
     if cp_static is not None and cp is None:
         raise GantryError("cp_static needs the dynamic cp", field="cp", value=None,
                           expected="an array of shape (n,) when cp_static is given")
-    c = None if cp is None else _series("cp", cp, n)
-    cs = None
-    if cp_static is not None:
-        cs = np.asarray(cp_static, dtype=float)
-        cs = np.array([_finite_number("cp_static", cs, "m")]) if cs.ndim == 0 else _series("cp_static", cs, n)
+    c = _optional_series("cp", cp, n)
+    if cp_static is None:
+        return c, None
+    cs = np.asarray(cp_static, dtype=float)
+    return c, (np.array([check_finite("cp_static", cs, unit="m")]) if cs.ndim == 0 else _series("cp_static", cs, n))
 
-    nan = float("nan")
+
+def _swing_amplitude(t, th, thd, omega):
+    """The swing amplitude history the arrival test uses, and the name of its method.
+
+    Parameters
+    ----------
+    t, th : numpy.ndarray
+        Time [s] and swing angle [rad].
+    thd : numpy.ndarray or None
+        Swing rate [rad/s]; differentiated from ``th`` if missing.
+    omega : float or None
+        Free swing frequency [rad/s]; ``None`` gives ``|theta|`` (``"peak"``).
+
+    Returns
+    -------
+    tuple of (numpy.ndarray, str)
+        ``sqrt(theta^2 + (theta_dot / omega)^2)`` [rad] (or ``|theta|``) and
+        ``"peak"``, ``"energy"`` or ``"energy-gradient"``.
+    """
     if omega is None:
-        method = "peak"
-        amp = np.abs(th)
-    else:
-        if thd is None:
-            method = "energy-gradient"
-            rate = np.gradient(th, t, edge_order=2) if n >= 3 else np.gradient(th, t)
-        else:
-            method = "energy"
-            rate = thd
-        amp = np.hypot(th, rate / omega)
-    t_pos = _settling_time(t, x - target, pos_tol, strict=False)
+        return np.abs(th), "peak"
+    if thd is None:
+        rate = np.gradient(th, t, edge_order=2) if th.size >= 3 else np.gradient(th, t)
+        return np.hypot(th, rate / omega), "energy-gradient"
+    return np.hypot(th, thd / omega), "energy"
+
+
+def _settling(t, e, amp, pos_tol, swing_tol):
+    """Position and swing settling times, and the residual swing after the position settled.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time [s].
+    e : numpy.ndarray
+        Position error ``x_T - target`` [m].
+    amp : numpy.ndarray
+        Swing amplitude [rad] (:func:`_swing_amplitude`).
+    pos_tol, swing_tol : float
+        Tolerances [m], [rad].
+
+    Returns
+    -------
+    tuple of float
+        ``(t_pos, t_swing, residual_deg)``: absolute times [s] (NaN if never settled)
+        and the largest amplitude [deg] from ``t_pos`` on (NaN without ``t_pos``).
+    """
+    t_pos = _settling_time(t, e, pos_tol, strict=False)
     # the swing test uses the amplitude, not |theta|: with |theta| a record that happens to
     # end near a zero crossing of an undamped swing would count as arrived
     t_swing = _settling_time(t, amp, swing_tol, strict=True)
-    arrived = bool(math.isfinite(t_pos) and math.isfinite(t_swing))
-    transfer = max(t_pos, t_swing) - t[0] if arrived else nan
-    if math.isfinite(t_pos):
-        window = t >= t_pos - 1e-12 * max(1.0, abs(t_pos))
-        residual = math.degrees(float(np.max(amp[window])))
-    else:
-        residual = nan
+    if not math.isfinite(t_pos):
+        return t_pos, t_swing, float("nan")
+    window = t >= t_pos - 1e-12 * max(1.0, abs(t_pos))
+    return t_pos, t_swing, math.degrees(float(np.max(amp[window])))
 
+
+def _overshoot(x, x0, target):
+    """Largest travel past the target [m] in the direction of the move (``max |x - target|``
+    for a move of zero length, where there is no direction)."""
     direction = np.sign(target - x0)
-    over = float(np.max(np.abs(x - target))) if direction == 0 else max(0.0, float(np.max(direction * (x - target))))
+    if direction == 0:
+        return float(np.max(np.abs(x - target)))
+    return max(0.0, float(np.max(direction * (x - target))))
 
-    if a is None and v is not None:
-        a = np.gradient(v, t, edge_order=2) if n >= 3 else np.gradient(v, t)
-    if u is None:
-        effort = nan
-    else:
-        u2 = uu ** 2 if uu.ndim == 1 else np.sum(uu ** 2, axis=1)
-        effort = float(np.sum(0.5 * (u2[1:] + u2[:-1]) * dt))
-    peak_cp = nan if c is None else float(np.max(np.abs(c)))
-    cp_daf = nan if cs is None else float(daf(c, cs))
 
-    return TransferMetrics(
-        arrived=arrived,
-        transfer_time_s=float(transfer),
-        position_time_s=float(t_pos - t[0]) if math.isfinite(t_pos) else nan,
-        peak_swing_deg=math.degrees(float(np.max(np.abs(th)))),
-        residual_swing_deg=residual,
-        residual_method=method,
-        overshoot_m=over,
-        final_position_error_m=float(x[-1] - target),
-        peak_speed_ms=nan if v is None else float(np.max(np.abs(v))),
-        peak_accel_ms2=nan if a is None else float(np.max(np.abs(a))),
-        peak_force_N=nan if f is None else float(np.max(np.abs(f))),
-        control_effort=effort,
-        peak_cp_m=peak_cp,
-        cp_daf=cp_daf,
-        target_m=target,
-        pos_tol_m=pos_tol,
-        swing_tol_deg=swing_tol_deg,
-    )
+def _control_effort(uu, dt):
+    """``int u^2 dt`` by the trapezoidal rule, summed over the inputs [u^2 s]."""
+    u2 = uu ** 2 if uu.ndim == 1 else np.sum(uu ** 2, axis=1)
+    return float(np.sum(0.5 * (u2[1:] + u2[:-1]) * dt))
+
+
+def _peak(y):
+    """``max |y|``, NaN for a signal not given."""
+    return float("nan") if y is None else float(np.max(np.abs(y)))
 
 
 def _cell(v):

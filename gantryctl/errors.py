@@ -62,21 +62,44 @@ class SimulationError(GantryError):
     """A time integration produced a non-finite or non-physical state."""
 
 
+def _real(name, value, expected):
+    """``value`` as a float if it is one real scalar (possibly NaN or inf), else GantryError.
+
+    ``float()`` alone would accept ``"1.5"``, ``True`` and one-entry arrays, and drop the
+    imaginary part of a numpy complex: a wrong type in a call or a file is refused here
+    instead of being silently converted.
+    """
+    kind = type(value).__name__
+    if (isinstance(value, (str, bytes, bytearray, bool, complex, list, tuple, dict, set, frozenset))
+            or kind.startswith(("bool", "complex")) or getattr(value, "ndim", 0) != 0):
+        raise GantryError("must be a number", field=name, value=value, expected=expected)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field=name, value=value, expected=expected) from None
+
+
+def _expected(op, unit):
+    return f"{op} 0 {unit}".strip() if op else (f"a finite number [{unit}]" if unit else "a finite number")
+
+
 def _check_number(name, value, *, unit, strict):
     import math
 
     op = ">" if strict else ">="
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field=name, value=value, expected=f"{op} 0 {unit}".strip()) from None
+    v = _real(name, value, _expected(op, unit))
     if not math.isfinite(v) or (v <= 0.0 if strict else v < 0.0):
-        raise GantryError(f"must be finite and {op} 0", field=name, value=value, expected=f"{op} 0 {unit}".strip())
+        raise GantryError(f"must be finite and {op} 0", field=name, value=value, expected=_expected(op, unit))
     return v
 
 
-def check_positive(name, value, *, unit=""):
-    """Raise GantryError unless ``value`` is a finite number > 0; return it as float.
+def check_finite(name, value, *, unit=""):
+    """Raise GantryError unless ``value`` is a finite real number; return it as float.
+
+    A real number is an ``int``, a ``float``, a numpy real scalar or 0-d array, or any
+    object with ``__float__`` that is not a string, a bool, a complex number or a
+    sequence (a one-entry list or array is refused too: it is a shape error in the
+    caller).
 
     Parameters
     ----------
@@ -84,6 +107,36 @@ def check_positive(name, value, *, unit=""):
         Field name used in the error message.
     value : object
         Value to check.
+    unit : str, optional
+        Unit shown in the expected range (``"m"`` gives ``a finite number [m]``).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    GantryError
+        ``must be a number`` (wrong type) or ``must be finite`` (NaN, +-inf), naming
+        the field, the value and the expected range.
+    """
+    import math
+
+    v = _real(name, value, _expected(None, unit))
+    if not math.isfinite(v):
+        raise GantryError("must be finite", field=name, value=value, expected=_expected(None, unit))
+    return v
+
+
+def check_positive(name, value, *, unit=""):
+    """Raise GantryError unless ``value`` is a finite real number > 0; return it as float.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : object
+        Value to check (the types :func:`check_finite` accepts).
     unit : str, optional
         Unit shown in the expected range.
     """
@@ -91,21 +144,21 @@ def check_positive(name, value, *, unit=""):
 
 
 def check_nonnegative(name, value, *, unit=""):
-    """Raise GantryError unless ``value`` is a finite number >= 0; return it as float.
+    """Raise GantryError unless ``value`` is a finite real number >= 0; return it as float.
 
     Parameters
     ----------
     name : str
         Field name used in the error message.
     value : object
-        Value to check.
+        Value to check (the types :func:`check_finite` accepts).
     unit : str, optional
         Unit shown in the expected range.
     """
     return _check_number(name, value, unit=unit, strict=False)
 
 
-def check_finite(name, value):
+def check_all_finite(name, value):
     """Raise GantryError unless every entry of ``value`` is finite; return it as an array.
 
     Parameters

@@ -35,7 +35,7 @@ import numpy as np
 from . import __version__
 from .drives import drive_law, plant_mode
 from .eom import CraneParams, build_crane_model, rigid_field, static_stretch
-from .errors import GantryError, SimulationError, check_positive
+from .errors import GantryError, SimulationError, check_finite, check_nonnegative, check_positive
 from .guards import check_result, check_run_size, check_swing_step
 from .integrate import RK4_STAGE_SAMPLE, rk_step
 from .params import Drive, Initial
@@ -532,13 +532,7 @@ def check_positive_or_zero(name, value):
     -------
     float
     """
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise GantryError("must be a number", field=name, value=value, expected=">= 0") from None
-    if not (math.isfinite(v) and v >= 0.0):
-        raise GantryError("must be finite and >= 0", field=name, value=value, expected=">= 0")
-    return v
+    return check_nonnegative(name, value)
 
 
 def _positive_int(name, v):
@@ -1193,13 +1187,7 @@ class FECrane(Simulator):
         if self.drive.kind == "force":  # a free trolley: the step must resolve the swing
             check_swing_step(self.crane, self.dt, initial.theta, initial.phi)
         xc = crane_state(self.state_names, self.crane, initial, self.rigid_cable)
-        try:
-            c0 = float(u0)
-        except (TypeError, ValueError):
-            raise GantryError("must be a number", field="u0", value=u0, expected="the drive command at t = 0") from None
-        if not math.isfinite(c0):
-            raise GantryError("must be finite", field="u0", value=u0, expected="the drive command at t = 0")
-        u0 = np.array([c0, 0.0, 0.0])
+        u0 = np.array([check_finite("u0", u0), 0.0, 0.0])
         if initial.frame == "rest":
             q0 = np.zeros(self.sim.n)
         elif initial.frame == "static_vertical":

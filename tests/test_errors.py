@@ -8,6 +8,7 @@ and pipe cases are in ``tests/test_signals.py``. The catalogue is ``docs/errors.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -377,3 +378,64 @@ def test_no_stray_files_after_refused_runs(tmp_path, capsys):
         os.chdir(cwd)
     capsys.readouterr()
     assert list(tmp_path.iterdir()) == []
+
+
+# -- one helper for "a finite real number" (errors.check_finite) ----------------------------
+BAD_NUMBERS = [(float("nan"), "must be finite"), (float("inf"), "must be finite"), (-np.inf, "must be finite"),
+               ("1.5", "must be a number"), ([1.0], "must be a number"), (np.array([2.0]), "must be a number"),
+               (True, "must be a number"), (1 + 0j, "must be a number"), ((1.0, 2.0), "must be a number")]
+
+
+@pytest.mark.parametrize("value,words", BAD_NUMBERS, ids=lambda v: repr(v)[:12])
+def test_check_finite_names_field_value_and_range(value, words):
+    from gantryctl.errors import check_finite
+
+    with pytest.raises(GantryError) as ei:
+        check_finite("target", value, unit="m")
+    e = ei.value
+    assert (e.field, e.message, e.expected) == ("target", words, "a finite number [m]")
+    assert e.value is value and str(e).startswith(f"target: {words} (got {value!r}; expected a finite number [m])")
+
+
+def test_check_finite_accepts_real_scalars_and_returns_floats():
+    from gantryctl.errors import check_finite, check_nonnegative, check_positive
+
+    for v in (3, -2.5, np.float32(0.25), np.int64(-7), np.array(1.5), 0.0):
+        out = check_finite("x", v)
+        assert type(out) is float and out == float(v)
+    with pytest.raises(GantryError, match=r"x: must be a number \(expected a finite number\)"):
+        check_finite("x", None)  # GantryError shows no value for None
+    with pytest.raises(GantryError, match=r"x: must be finite \(got nan; expected a finite number\)"):
+        check_finite("x", float("nan"))
+    # the sign checks share the type rules and keep their messages
+    with pytest.raises(GantryError, match=r"must be a number \(got '2'; expected > 0 s\)"):
+        check_positive("dt", "2", unit="s")
+    with pytest.raises(GantryError, match=r"must be finite and >= 0 \(got -1.0; expected >= 0\)"):
+        check_nonnegative("c", -1.0)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), "0.5", [0.5]], ids=repr)
+def test_the_three_finite_number_checks_use_the_helper(value, frame):
+    """FECrane.initial_state's u0, LinearMPC.set_target, NonlinearMPC.set_target and
+    simulators.check_positive_or_zero: the same message, naming field and value."""
+    from gantryctl.controllers.mpc import LinearMPC, NonlinearMPC
+    from gantryctl.linearize import linearize, load_crane_params
+    from gantryctl.params import Initial
+    from gantryctl.reduce import ReducedPlant
+    from gantryctl.simulators import FECrane, check_positive_or_zero
+
+    crane = load_crane_params(variant="chapter6")
+    plant = ReducedPlant(None, crane, planar=True, rigid_cable=True, trolley="acceleration")
+    lin = LinearMPC(linearize(plant, 0.0), 0.1, 1.0, target=1.0)
+    nl = NonlinearMPC(plant, 0.2, 0.4, target=1.0)
+    fe = FECrane(frame, load_crane_params(), 0.005, flexibility="full")
+    words = "must be finite" if isinstance(value, float) else "must be a number"
+    for call, field in ((lambda: lin.set_target(value), "target"), (lambda: nl.set_target(value), "target"),
+                        (lambda: fe.initial_state(Initial(x_T=6.0), u0=value), "u0")):
+        with pytest.raises(GantryError) as ei:
+            call()
+        assert ei.value.field == field and ei.value.message == words and ei.value.value is value
+    assert lin.target == 1.0 and nl.target == 1.0  # a refused target leaves the controller as it was
+    with pytest.raises(GantryError) as ei:
+        check_positive_or_zero("noise.x_T", value)
+    assert ei.value.field == "noise.x_T" and ei.value.expected == ">= 0"

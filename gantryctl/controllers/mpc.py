@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import GantryError, check_positive
+from ..errors import GantryError, check_finite, check_positive
 from ..integrate import zoh  # noqa: F401 (re-exported: the one ZOH)
 
 __all__ = ["MPCSolution", "LinearMPC", "NonlinearMPC", "zoh", "ipm_qp_function"]
@@ -183,14 +183,7 @@ class LinearMPC:
                  theta_max=None, state_limits=None, output_limits=None, x_op=None, u_op=None, sensors=None,
                  state_estimate=None, solver="daqp", warm_start=True, terminal="riccati", trajectory=None):
         Ts = check_positive("sample_time", sample_time, unit="s")
-        try:
-            hor = float(horizon)
-        except (TypeError, ValueError):
-            raise GantryError("must be a number", field="horizon", value=horizon, expected=">= sample_time [s]") from None
-        if not math.isfinite(hor) or hor < Ts * (1 - 1e-9):
-            raise GantryError("the horizon is shorter than one sample", field="horizon", value=horizon,
-                              expected=f">= sample_time = {Ts:g} s")
-        N = max(1, int(round(hor / Ts)))
+        N = _horizon_steps(horizon, Ts)
         A, B, C = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
         nx, nu = B.shape
         dt = getattr(sys, "dt", 0)
@@ -391,13 +384,7 @@ class LinearMPC:
         target : float
             Absolute trolley position [m].
         """
-        try:
-            r = float(target)
-        except (TypeError, ValueError):
-            raise GantryError("must be a number", field="target", value=target, expected="a position [m]") from None
-        if not math.isfinite(r):
-            raise GantryError("must be finite", field="target", value=target, expected="a position [m]")
-        self.target = r
+        r = self.target = check_finite("target", target, unit="m")
         dr = r - self.x_op[self._ix]
         self.x_ss = self._xs1 * dr
         self.u_ss = self._us1 * dr
@@ -692,6 +679,41 @@ def ipm_qp_function(H, C, n_iter=30, name="ipm_qp"):
     return ca.Function(name, [g, d], [vv], ["g", "d"], ["v"])
 
 
+def _horizon_steps(horizon, Ts):
+    """Samples in a prediction horizon of ``horizon`` [s] at sample time ``Ts`` [s] (>= 1).
+
+    Parameters
+    ----------
+    horizon : float
+        Horizon [s], at least one sample.
+    Ts : float
+        Sample time [s].
+
+    Returns
+    -------
+    int
+    """
+    try:
+        hor = float(horizon)
+    except (TypeError, ValueError):
+        raise GantryError("must be a number", field="horizon", value=horizon, expected=">= sample_time [s]") from None
+    if not math.isfinite(hor) or hor < Ts * (1 - 1e-9):
+        raise GantryError("the horizon is shorter than one sample", field="horizon", value=horizon,
+                          expected=f">= sample_time = {Ts:g} s")
+    return max(1, int(round(hor / Ts)))
+
+
+def _nlp_options(solver):
+    """Quiet, tight options of the NLP solver (``"ipopt"`` or ``"sqpmethod"`` with ``ipqp``)."""
+    if solver == "ipopt":
+        return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                "ipopt.warm_start_init_point": "yes"}
+    return {"qpsol": "ipqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                               "error_on_fail": False},
+            "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+            "max_iter": 100, "tol_pr": 1e-10, "tol_du": 1e-10, "hessian_approximation": "exact"}
+
+
 # ----------------------------------------------------------------------------------------
 # nonlinear MPC
 # ----------------------------------------------------------------------------------------
@@ -749,19 +771,24 @@ class NonlinearMPC:
             raise GantryError("must be a ReducedPlant", field="plant", value=type(plant).__name__,
                               expected="gantryctl.reduce.ReducedPlant")
         Ts = check_positive("sample_time", sample_time, unit="s")
-        try:
-            hor = float(horizon)
-        except (TypeError, ValueError):
-            raise GantryError("must be a number", field="horizon", value=horizon, expected=">= sample_time [s]") from None
-        if not math.isfinite(hor) or hor < Ts * (1 - 1e-9):
-            raise GantryError("the horizon is shorter than one sample", field="horizon", value=horizon,
-                              expected=f">= sample_time = {Ts:g} s")
+        N = _horizon_steps(horizon, Ts)
         if solver not in ("ipopt", "sqpmethod"):
             raise GantryError("unknown NLP solver", field="solver", value=solver, expected="'ipopt' or 'sqpmethod'")
         self.plant = plant
-        self.sample_time, self.horizon_steps = Ts, max(1, int(round(hor / Ts)))
+        self.sample_time, self.horizon_steps = Ts, N
         self.inputs = tuple(plant.input_names[:1])
         self.state_names = plant.state_names
+        self._set_measurement(sensors, state_estimate)
+        self._set_weights(Q, R, P, terminal_factor)
+        self.u_max = None if u_max is None else check_positive("u_max", u_max)
+        self._static_equilibrium = static_equilibrium
+        self.step = self._rk4_step(int(substeps))
+        self._build_nlp(v_max, theta_max, solver)
+        self.set_target(target)
+        self.reset()
+
+    def _set_measurement(self, sensors, state_estimate):
+        """The sensors and the state estimator (the full state when there is no estimator)."""
         if state_estimate is None:
             sensors = self.state_names if sensors is None else tuple(sensors)
             if tuple(sensors) != self.state_names:
@@ -772,32 +799,62 @@ class NonlinearMPC:
                               expected="a sequence of signal names")
         self.sensors = tuple(sensors)
         self.state_estimate = state_estimate
-        nx, N = plant.n_x, self.horizon_steps
+
+    def _set_weights(self, Q, R, P, terminal_factor):
+        """``Q``, ``R``, ``P`` with the defaults of :class:`LinearMPC`."""
+        plant, nx = self.plant, self.plant.n_x
         qd = np.ones(nx)
         for nm, w in (("x_T", 1.0), ("theta", 1.0), ("x_T_dot", 0.1), ("theta_dot", 0.1)):
             if nm in self.state_names:
                 qd[self.state_names.index(nm)] = w
         self.Q = _weight_matrix("Q", Q, nx, np.diag(qd))
-        force = plant.trolley == "force"
-        b = 1.0 / (plant.crane.m_T) if force else 1.0
+        # a force input acts through 1 / m_T: the default R then weighs the same acceleration
+        b = 1.0 / (plant.crane.m_T) if plant.trolley == "force" else 1.0
         self.R = _weight_matrix("R", R, 1, np.array([[0.01 / b**2]]))
         self.P = _weight_matrix("P", P, nx, check_positive("terminal_factor", terminal_factor) * self.Q)
-        self.u_max = None if u_max is None else check_positive("u_max", u_max)
-        self._static_equilibrium = static_equilibrium
-        # dynamics: one RK4 sample of the plant's CasADi right-hand side
-        x = ca.SX.sym("x", nx)
+
+    def _rk4_step(self, substeps):
+        """One sample of the plant's CasADi right-hand side by ``substeps`` RK4 steps.
+
+        Parameters
+        ----------
+        substeps : int
+            RK4 steps per sample.
+
+        Returns
+        -------
+        casadi.Function
+            ``nmpc_step(x, u) -> x_next``.
+        """
+        plant = self.plant
+        x = ca.SX.sym("x", plant.n_x)
         u = ca.SX.sym("u")
         p = ca.DM(plant.p)
-        h = Ts / int(substeps)
+        h = self.sample_time / substeps
         xk = x
-        for _ in range(int(substeps)):
+        for _ in range(substeps):
             f = lambda z: plant.core.rhs(z, ca.vertcat(u, 0, 0), p)  # noqa: E731
             k1 = f(xk)
             k2 = f(xk + h / 2 * k1)
             k3 = f(xk + h / 2 * k2)
             k4 = f(xk + h * k3)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.step = ca.Function("nmpc_step", [x, u], [xk], ["x", "u"], ["x_next"])
+        return ca.Function("nmpc_step", [x, u], [xk], ["x", "u"], ["x_next"])
+
+    def _build_nlp(self, v_max, theta_max, solver):
+        """The multiple-shooting NLP over the horizon and its variable bounds.
+
+        Variables ``w = (vec X, vec U)`` with ``X`` the states at the ``N + 1`` shooting
+        nodes and ``U`` the ``N`` held inputs; parameters ``(x0, x_ref, u_ref)``.
+
+        Parameters
+        ----------
+        v_max, theta_max : float or None
+            Bounds on ``|x_T_dot|`` [m/s] and ``|theta|`` [rad] at the nodes after the first.
+        solver : {"ipopt", "sqpmethod"}
+            NLP solver.
+        """
+        nx, N = self.plant.n_x, self.horizon_steps
         F = self.step.map(N)
         X = ca.MX.sym("X", nx, N + 1)
         U = ca.MX.sym("U", 1, N)
@@ -812,8 +869,9 @@ class NonlinearMPC:
         w = ca.vertcat(ca.vec(X), ca.vec(U))
         lbx = -np.inf * np.ones((N + 1, nx))
         ubx = np.inf * np.ones((N + 1, nx))
+        # the first node is fixed by the equality x_0 = x0: bounding it could make the NLP infeasible
         if v_max is not None:
-            iv = plant.n_q
+            iv = self.plant.n_q
             lbx[1:, iv], ubx[1:, iv] = -check_positive("v_max", v_max), v_max
         if theta_max is not None:
             it = self.state_names.index("theta")
@@ -821,17 +879,9 @@ class NonlinearMPC:
         um = np.inf if self.u_max is None else self.u_max
         self._lbw = np.r_[lbx.ravel(), -um * np.ones(N)]
         self._ubw = np.r_[ubx.ravel(), um * np.ones(N)]
-        opts = ({"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                 "ipopt.warm_start_init_point": "yes"} if solver == "ipopt" else
-                {"qpsol": "ipqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                                     "error_on_fail": False},
-                 "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
-                 "max_iter": 100, "tol_pr": 1e-10, "tol_du": 1e-10, "hessian_approximation": "exact"})
         self._nlp = ca.nlpsol("nmpc", solver, {"x": w, "f": J, "g": ca.vertcat(*g), "p": ca.vertcat(x0, xr, ur)},
-                              opts)
+                              _nlp_options(solver))
         self._ng = nx * (N + 1)
-        self.set_target(target)
-        self.reset()
 
     def set_target(self, target):
         """Set the target trolley position (the target state is the static equilibrium there).
@@ -841,8 +891,10 @@ class NonlinearMPC:
         target : float
             Absolute trolley position [m].
         """
+        # checked here so that a bad target is named "target", not static_equilibrium's "s"
+        target = check_finite("target", target, unit="m")
         op = self._static_equilibrium(self.plant, target)
-        self.target = float(target)
+        self.target = target
         self.x_ref = op.x.copy()
         self.u_ref = float(op.u[0]) if self.plant.trolley == "force" else 0.0
 

@@ -577,15 +577,80 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
                           expected="gantryctl.reduce.ReducedPlant")
     D, a, v = _check_limits(distance, a_max, v_max)
     force = plant.trolley == "force"
+    u_max = _input_bound(force, a, f_max)
+    swing0 = _initial_swing(plant, theta0, theta_dot0)
+    op0 = static_equilibrium(plant, s0)
+    op1 = static_equilibrium(plant, float(s0) + D)
+    x = ca.SX.sym("x", plant.n_x)
+    u = ca.SX.sym("u")
+    if linear:
+        op0, op1, xdot = _linearized_rhs(plant, op0, op1, float(s0) + D / 2, x, u)
+    else:
+        u3 = ca.vertcat(u + (op0.u[0] if force else 0.0), 0, 0)
+        xdot = plant.core.rhs(x, u3, ca.DM(plant.p))
+    rhs = ca.Function("plant_rhs", [x, u], [xdot])
+    acc = ca.Function("acc", [x, u], [xdot[plant.n_q]]) if force else None
+    if substeps is None:
+        # RK4 steps no longer than 1.2 / omega_max over the guessed interval length
+        w = plant.fastest_frequency(op0.x)
+        h = _guess_time(D, a, v) * 1.15 / int(n_intervals)
+        substeps = max(1, int(math.ceil(h * w / 1.2)))
+    if refine is None:
+        refine = plant.basis is None and not force
+    x_start = np.array(op0.x, dtype=float)
+    if any(swing0):
+        it = plant.crane_names.index("theta")
+        x_start[it] += swing0[0]
+        x_start[plant.n_q + it] += swing0[1]
+    pb = _Problem(rhs, plant.n_x, x_start, op1.x, u_max=u_max, v_index=plant.n_q, v_max=v, acc=acc, a_max=a,
+                  scale=_plant_scale(plant, op0, op1, D), names=plant.state_names,
+                  model=f"ReducedPlant({plant.n_modes} modes, {plant.trolley}{', linearized' if linear else ''})")
+    return _solve(pb, D, a, v, n_intervals, substeps, refine, phase_nodes)
+
+
+# -- the steps of time_optimal_plant -------------------------------------------------------
+def _input_bound(force, a, f_max):
+    """The bound on the plant input: ``f_max`` [N] for a force input, else ``a`` [m/s^2].
+
+    Parameters
+    ----------
+    force : bool
+        The plant's input is the drive force.
+    a : float
+        Acceleration bound [m/s^2].
+    f_max : float or None
+        Force bound [N] (required with, refused without a force input).
+
+    Returns
+    -------
+    float
+    """
     if force:
         if f_max is None:
             raise GantryError("a force input needs a force bound", field="f_max", value=None, expected="> 0 N")
-        u_max = check_positive("f_max", f_max, unit="N")
-    else:
-        if f_max is not None:
-            raise GantryError("f_max applies to a force input only", field="f_max", value=f_max,
-                              expected="None with trolley='acceleration'")
-        u_max = a
+        return check_positive("f_max", f_max, unit="N")
+    if f_max is not None:
+        raise GantryError("f_max applies to a force input only", field="f_max", value=f_max,
+                          expected="None with trolley='acceleration'")
+    return a
+
+
+def _initial_swing(plant, theta0, theta_dot0):
+    """The initial swing ``[theta0, theta_dot0]`` [rad, rad/s], checked against the plant.
+
+    Parameters
+    ----------
+    plant : ReducedPlant
+        The plant (a non-zero swing needs its ``theta``).
+    theta0 : float
+        Swing angle [rad], ``|theta0| < pi / 2``.
+    theta_dot0 : float
+        Swing rate [rad/s], finite.
+
+    Returns
+    -------
+    list of float
+    """
     swing0 = []
     for nm, val, lim in (("theta0", theta0, math.pi / 2), ("theta_dot0", theta_dot0, math.inf)):
         try:
@@ -598,42 +663,73 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
         swing0.append(fv)
     if any(swing0) and "theta" not in plant.crane_names:
         raise GantryError("the plant has no swing angle", field="theta0", value=theta0, expected="0")
-    op0 = static_equilibrium(plant, s0)
-    op1 = static_equilibrium(plant, float(s0) + D)
-    nx = plant.n_x
-    x = ca.SX.sym("x", nx)
-    u = ca.SX.sym("u")
-    if linear:
-        from ..linearize import linearize
+    return swing0
 
-        opm = static_equilibrium(plant, float(s0) + D / 2)
-        sysm = linearize(plant.with_outputs(inputs=plant.input_names[:1]), opm.s)
-        A, B = np.asarray(sysm.A), np.asarray(sysm.B)[:, :1]
-        # the line of equilibria of the linear model: A dx + B du = 0 with dx_T = ds
-        Ms = np.zeros((nx + 1, nx + 1))
-        Ms[:nx, :nx], Ms[:nx, nx:] = A, B
-        Ms[nx, 0] = 1.0
-        eq = np.linalg.lstsq(Ms, np.r_[np.zeros(nx), 1.0], rcond=None)[0]
-        u_mid = opm.u[0] if force else 0.0
-        ends = []
-        for op in (op0, op1):
-            ends.append(opm.x + eq[:nx] * (op.s - opm.s))
-        op0 = dataclasses.replace(op0, x=ends[0], u=np.r_[u_mid + eq[nx] * (op0.s - opm.s), 0.0, 0.0])
-        op1 = dataclasses.replace(op1, x=ends[1])
-        xdot = ca.mtimes(ca.DM(A), x - ca.DM(opm.x)) + ca.DM(B) * (u + op0.u[0] - u_mid if force else u)
-    else:
-        p = ca.DM(plant.p)
-        u3 = ca.vertcat(u + (op0.u[0] if force else 0.0), 0, 0)
-        xdot = plant.core.rhs(x, u3, p)
-    rhs = ca.Function("plant_rhs", [x, u], [xdot])
-    acc = ca.Function("acc", [x, u], [xdot[plant.n_q]]) if force else None
-    if substeps is None:
-        w = plant.fastest_frequency(op0.x)
-        h = _guess_time(D, a, v) * 1.15 / int(n_intervals)
-        substeps = max(1, int(math.ceil(h * w / 1.2)))
-    scale = np.ones(nx)
-    scale[0] = max(D, 1.0)
+
+def _linearized_rhs(plant, op0, op1, s_mid, x, u):
+    """The plant linearized at the equilibrium at ``s_mid``, with end states on its line of equilibria.
+
+    The exact linearization does not hold the nonlinear equilibria ``op0``, ``op1`` at
+    rest; its own equilibria at the same trolley positions do, so the transfer is posed
+    between those.
+
+    Parameters
+    ----------
+    plant : ReducedPlant
+        The plant.
+    op0, op1 : OperatingPoint
+        Static equilibria at the start and the end.
+    s_mid : float
+        Trolley position of the linearization [m].
+    x, u : casadi.SX
+        State and input symbols.
+
+    Returns
+    -------
+    tuple
+        ``(op0, op1, xdot)``: the end points moved onto the linear model's equilibria
+        (``op0.u`` the holding input at the start) and its right-hand side.
+    """
+    from ..linearize import linearize, static_equilibrium
+
+    nx, force = plant.n_x, plant.trolley == "force"
+    opm = static_equilibrium(plant, s_mid)
+    sysm = linearize(plant.with_outputs(inputs=plant.input_names[:1]), opm.s)
+    A, B = np.asarray(sysm.A), np.asarray(sysm.B)[:, :1]
+    # the line of equilibria of the linear model: A dx + B du = 0 with dx_T = ds
+    Ms = np.zeros((nx + 1, nx + 1))
+    Ms[:nx, :nx], Ms[:nx, nx:] = A, B
+    Ms[nx, 0] = 1.0
+    eq = np.linalg.lstsq(Ms, np.r_[np.zeros(nx), 1.0], rcond=None)[0]
+    u_mid = opm.u[0] if force else 0.0
+    ends = [opm.x + eq[:nx] * (op.s - opm.s) for op in (op0, op1)]
+    op0 = dataclasses.replace(op0, x=ends[0], u=np.r_[u_mid + eq[nx] * (op0.s - opm.s), 0.0, 0.0])
+    op1 = dataclasses.replace(op1, x=ends[1])
+    xdot = ca.mtimes(ca.DM(A), x - ca.DM(opm.x)) + ca.DM(B) * (u + op0.u[0] - u_mid if force else u)
+    return op0, op1, xdot
+
+
+def _plant_scale(plant, op0, op1, D):
+    """Typical magnitude of every state over the transfer: the NLP variables are divided by it.
+
+    Parameters
+    ----------
+    plant : ReducedPlant
+        The plant.
+    op0, op1 : OperatingPoint
+        Start and end equilibria.
+    D : float
+        Transfer distance [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        One positive scale per state (modal coordinates by their static values, rates by
+        the value times the mode's or the swing's frequency).
+    """
     nq, nc = plant.n_q, plant.n_c
+    scale = np.ones(plant.n_x)
+    scale[0] = max(D, 1.0)
     for j in range(plant.n_modes):
         sj = max(abs(op0.x[nc + j]), abs(op1.x[nc + j]), 1e-6)
         scale[nc + j] = sj
@@ -647,17 +743,7 @@ def time_optimal_plant(plant, distance, a_max, *, s0, v_max=None, f_max=None, li
         i = plant.crane_names.index("delta")
         scale[i] = max(abs(op0.x[i]), 1e-6)
         scale[nq + i] = scale[i] * math.sqrt(plant.crane.k / plant.crane.m_p)
-    if refine is None:
-        refine = plant.basis is None and not force
-    x_start = np.array(op0.x, dtype=float)
-    if any(swing0):
-        it = plant.crane_names.index("theta")
-        x_start[it] += swing0[0]
-        x_start[plant.n_q + it] += swing0[1]
-    pb = _Problem(rhs, nx, x_start, op1.x, u_max=u_max, v_index=plant.n_q, v_max=v, acc=acc, a_max=a,
-                  scale=scale, names=plant.state_names,
-                  model=f"ReducedPlant({plant.n_modes} modes, {plant.trolley}{', linearized' if linear else ''})")
-    return _solve(pb, D, a, v, n_intervals, substeps, refine, phase_nodes)
+    return scale
 
 
 def thesis_time_optimal(*, v_max=None, n_intervals=80):
