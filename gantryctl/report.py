@@ -1222,33 +1222,67 @@ class ResultFile:
     path : pathlib.Path
         The ``.npz`` file.
     result : SimulationResult
-        Its content.
+        Its content (one run of the file).
     notes : list of str
         Provenance warnings (another gantryctl version, another model hash).
+    label : str, optional
+        The run's label in a file of several runs (``gantryctl simulate --out``); by
+        default ``info["label"]`` or the file stem.
     """
 
-    def __init__(self, path, result, notes):
+    def __init__(self, path, result, notes, label=None):
         self.path = Path(path)
         self.result = result
         self.notes = list(notes)
+        self._label = label
 
     @property
     def label(self):
-        """Label of the run: ``info["label"]`` or the file stem."""
-        return str(self.result.info.get("label") or self.path.stem)
+        """Label of the run: its label in the file, ``info["label"]`` or the file stem."""
+        return str(self._label or self.result.info.get("label") or self.path.stem)
+
+
+def _provenance_notes(p, res, ref_hash):
+    """Notes on a result from another gantryctl version or model; ``ref_hash`` is
+    ``[file name, hash]`` of the first result with a model hash (filled here)."""
+    from . import __version__
+    from .result import file_hash
+
+    notes = []
+    ver = res.info.get("gantryctl")
+    if ver is None:
+        notes.append(f"{p.name}: no gantryctl version recorded (this is {__version__})")
+    elif str(ver) != __version__:
+        notes.append(f"{p.name}: written by gantryctl {ver}, this is {__version__}")
+    h = res.info.get("model_hash")
+    if h is not None:
+        if not ref_hash:
+            ref_hash[:] = [p.name, h]
+        elif h != ref_hash[1]:
+            notes.append(f"{p.name}: model hash {h[:12]} differs from {ref_hash[0]}'s {ref_hash[1][:12]}")
+        mf = res.info.get("model_file")
+        if mf and Path(mf).is_file():
+            now = file_hash(mf)
+            if now != h:
+                notes.append(f"{p.name}: model file {mf} changed since the run (hash {h[:12]}, now {now[:12]})")
+    return notes
 
 
 def load_results(paths):
     """Load saved results and check their provenance against this gantryctl and each other.
 
-    A file written by another gantryctl version, or whose model hash differs from the
-    first file's (or from the current content of the model file it names in
-    ``info["model_file"]``), gets a note naming the file, both versions or hashes.
+    A file may hold one result (:meth:`SimulationResult.save`) or several
+    (``gantryctl simulate --out``, :func:`gantryctl.result.save_runs`); each run becomes
+    its own :class:`ResultFile`, labelled by its label in the file. A result written by
+    another gantryctl version, or whose model hash differs from the first one's (or from
+    the current content of the model file it names in ``info["model_file"]``), gets a
+    note naming the file and both versions or hashes; the runs of one file share their
+    notes, which are given once (on the file's first run).
 
     Parameters
     ----------
     paths : sequence of str or pathlib.Path
-        ``.npz`` files written by :meth:`SimulationResult.save`.
+        ``.npz`` files.
 
     Returns
     -------
@@ -1257,49 +1291,34 @@ def load_results(paths):
     Raises
     ------
     GantryError
-        If no path is given, a file is missing or is not a gantryctl result.
+        If no path is given, a file is missing or is not a gantryctl result (the message
+        names the file, the missing key and what was expected).
     """
-    from . import __version__
-    from .result import SimulationResult, file_hash
+    from .result import load_runs
 
     paths = [Path(p) for p in paths]
     if not paths:
         raise GantryError("no result files", field="results", value=0, expected="one or more .npz files")
     out = []
-    ref_hash = None
+    ref_hash = []
     for p in paths:
-        if not p.is_file():
-            raise GantryError("result file not found", field="results", value=str(p), expected="an existing .npz file")
-        res = SimulationResult.load(p)
-        notes = []
-        ver = res.info.get("gantryctl")
-        if ver is None:
-            notes.append(f"{p.name}: no gantryctl version recorded (this is {__version__})")
-        elif str(ver) != __version__:
-            notes.append(f"{p.name}: written by gantryctl {ver}, this is {__version__}")
-        h = res.info.get("model_hash")
-        if h is not None:
-            if ref_hash is None:
-                ref_hash = (p.name, h)
-            elif h != ref_hash[1]:
-                notes.append(f"{p.name}: model hash {h[:12]} differs from {ref_hash[0]}'s {ref_hash[1][:12]}")
-            mf = res.info.get("model_file")
-            if mf and Path(mf).is_file():
-                now = file_hash(mf)
-                if now != h:
-                    notes.append(f"{p.name}: model file {mf} changed since the run (hash {h[:12]}, now {now[:12]})")
-        out.append(ResultFile(p, res, notes))
+        runs = load_runs(p)
+        said = set()
+        for lab, res in runs.items():
+            notes = [n for n in _provenance_notes(p, res, ref_hash) if n not in said]
+            said.update(notes)
+            out.append(ResultFile(p, res, notes, label=lab))
     return out
 
 
-def _run_row(rf):
+def _run_row(rf, label):
     r = rf.result
     info = r.info
     th = _signal(r, "theta")
     cp = _signal(r, "cp_y")
     dt = r.dt()
     peaks = dominant_frequencies(th, dt, n=1, fmax=3.0) if th is not None and th.size >= 16 and np.any(th) else []
-    return [rf.label, str(info.get("simulator", "?")), str(info.get("gantryctl", "?")),
+    return [label, rf.path.name, str(info.get("simulator", "?")), str(info.get("gantryctl", "?")),
             (str(info.get("model_hash"))[:12] if info.get("model_hash") else "-"),
             float(r.time[-1] - r.time[0]), float(info.get("dt", dt)),
             float(np.degrees(np.max(np.abs(th)))) if th is not None else None,
@@ -1311,15 +1330,18 @@ def _run_row(rf):
 def results_report(paths, out_dir, *, title="gantryctl report", target=None, progress=None):
     """Build the HTML report of saved simulation results (``gantryctl report``).
 
-    The output directory is checked first. The report holds a table of the runs
-    (simulator, version, model hash, duration, peak swing, swing frequency, peak c_p
+    The output directory is checked first. Every run of every file is its own labelled
+    result (:func:`load_results`; a label already taken by another file's run becomes
+    ``<file stem>/<label>``). The report holds a table of the runs (label, file,
+    simulator, version, model hash, duration, peak swing, swing frequency, peak c_p
     deflection), the provenance notes of :func:`load_results`, time histories, swing
-    spectra and, with a ``target``, the transfer-metrics table of every run.
+    spectra and, with a ``target``, the transfer-metrics table of every run that moves a
+    trolley (``x_T`` and ``theta``; the others get a note).
 
     Parameters
     ----------
     paths : sequence of str or pathlib.Path
-        Result files (``.npz``).
+        Result files (``.npz``): one result or several runs each.
     out_dir : str or pathlib.Path
         Output directory (created if needed): ``index.html`` and ``figures/``.
     title : str, optional
@@ -1340,20 +1362,25 @@ def results_report(paths, out_dir, *, title="gantryctl report", target=None, pro
     say = progress or (lambda text: None)
     say("loading results")
     files = load_results(paths)
-    results = {}
+    results, labels = {}, []
     for rf in files:
-        lab, k = rf.label, 2
+        # the same run label in two files ("rigid" of two scenarios): name the file
+        lab = rf.label if rf.label not in results else f"{rf.path.stem}/{rf.label}"
+        base, k = lab, 2
         while lab in results:
-            lab, k = f"{rf.label} ({k})", k + 1
+            lab, k = f"{base} ({k})", k + 1
         results[lab] = rf.result
+        labels.append(lab)
     notes = [n for rf in files for n in rf.notes]
-    rep = HTMLReport(title, subtitle=f"{len(files)} result file(s)")
+    n_files = len({rf.path for rf in files})
+    rep = HTMLReport(title, subtitle=f"{len(files)} run(s) from {n_files} result file(s)")
     rep.section("Runs")
     for n in notes:
         rep.paragraph(n, note=True)
-    rep.table(["run", "simulator", "gantryctl", "model hash", "duration [s]", "dt [s]", "max |theta| [deg]",
+    rep.table(["run", "file", "simulator", "gantryctl", "model hash", "duration [s]", "dt [s]", "max |theta| [deg]",
                "f_theta [Hz]", "max |cp_y| [mm]", "truncated"],
-              [_run_row(rf) for rf in files], caption="Runs and their provenance", table_id="runs")
+              [_run_row(rf, lab) for rf, lab in zip(files, labels)], caption="Runs and their provenance",
+              table_id="runs")
     say("time histories")
     names = [n for n in ("x_T", "theta", "phi", "f_drive", "cp_x", "cp_y")
              if any(n in r and np.any(_signal(r, n)) for r in results.values())]
@@ -1368,15 +1395,20 @@ def results_report(paths, out_dir, *, title="gantryctl report", target=None, pro
                    caption="Amplitude spectrum of the in-plane swing with the peaks labelled")
     if target is not None:
         say("metrics")
+        rep.section("Transfer metrics", f"target x_T = {target:g} m (definitions: docs/metrics.md)")
+        moves = {lab: r for lab, r in results.items() if "x_T" in r and "theta" in r}
+        for lab in results:
+            if lab not in moves:  # a case II moving load: no trolley transfer to measure
+                rep.paragraph(f"{lab}: no transfer metrics (the run has no x_T and theta signals)", note=True)
         rows = {}
-        for lab, r in results.items():
+        for lab, r in moves.items():
             g = lambda n: _signal(r, n)  # noqa: E731
             rows[lab] = transfer_metrics(r.time, r["x_T"], r["theta"], target=target, theta_dot=g("theta_dot"),
                                          x_T_dot=g("x_T_dot"), x_T_ddot=g("x_T_ddot"), force=g("f_drive"),
                                          cp=g("cp_y"))
-        header, body = metrics_table_rows(rows)
-        rep.section("Transfer metrics", f"target x_T = {target:g} m (definitions: docs/metrics.md)")
-        rep.table(header, body, table_id="metrics")
-        rep.figure(closed_loop_figure(results, target=target), "closed_loop", caption="The transfers compared")
+        if rows:
+            header, body = metrics_table_rows(rows)
+            rep.table(header, body, table_id="metrics")
+            rep.figure(closed_loop_figure(moves, target=target), "closed_loop", caption="The transfers compared")
     say("writing")
     return rep.write(out_dir), notes

@@ -21,7 +21,8 @@ import numpy as np
 
 from .errors import GantryError
 
-__all__ = ["SimulationResult", "atomic_write", "check_writable", "file_hash", "params_hash", "save_arrays"]
+__all__ = ["SimulationResult", "atomic_write", "check_writable", "file_hash", "load_runs", "params_hash", "save_arrays",
+           "save_runs"]
 
 
 def file_hash(path):
@@ -372,6 +373,126 @@ class SimulationResult:
         except (OSError, KeyError, ValueError) as exc:
             raise GantryError(f"not a gantryctl result file ({exc})", field="path", value=str(path),
                               expected="a .npz written by SimulationResult.save") from None
+
+
+#: Per-result keys of a file (``<prefix>time``, ...), as :meth:`SimulationResult.to_arrays` writes them.
+RESULT_KEYS = ("time", "states", "outputs", "inputs", "state_names", "output_names", "input_names", "info")
+
+
+def save_runs(path, runs, info=None):
+    """Write several results to one ``.npz`` atomically (the ``gantryctl simulate --out`` layout).
+
+    The file holds ``labels`` (the run labels in order), each run's arrays under
+    ``<label>/`` (:meth:`SimulationResult.to_arrays`) and, if given, a file-level
+    ``info`` (JSON: the provenance of the whole file, e.g. the scenario and model files
+    and their hashes). :func:`load_runs` reads it back.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        File name ending in ``.npz``.
+    runs : dict of str to SimulationResult
+        The runs by label (non-empty strings).
+    info : dict, optional
+        File-level provenance (JSON-ready).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    p = check_writable(path, field="path", suffixes=(".npz",))
+    for lab in runs:
+        if not isinstance(lab, str) or not lab:
+            raise GantryError("bad run label", field="runs", value=lab, expected="a non-empty string")
+    arrays = {"labels": np.array(list(runs), dtype=str)}
+    for lab, r in runs.items():
+        arrays.update(r.to_arrays(prefix=f"{lab}/"))
+    if info is not None:
+        arrays["info"] = np.array(json.dumps(info, default=_json_default))
+    save_arrays(p, arrays)
+    return p
+
+
+def _file_info(z, path):
+    """The file-level ``info`` of a several-runs file as a dict (``{}`` if there is none)."""
+    if "info" not in z:
+        return {}
+    try:
+        info = json.loads(str(z["info"]))
+    except ValueError as exc:
+        raise GantryError(f"the file's info is not JSON ({exc})", field="info", value=str(path),
+                          expected="the JSON provenance gantryctl writes") from None
+    if not isinstance(info, dict):
+        raise GantryError("the file's info is not a JSON object", field="info", value=type(info).__name__,
+                          expected="a JSON object")
+    return info
+
+
+def load_runs(path):
+    """Every result in a ``.npz`` file, by label.
+
+    Reads both layouts gantryctl writes: one result (:meth:`SimulationResult.save`,
+    labelled by ``info["label"]`` or the file stem) and several (:func:`save_runs`:
+    ``gantryctl simulate --out``, :func:`gantryctl.simulate.save_results`). The
+    file-level provenance of a several-runs file (gantryctl version, scenario and model
+    files and their hashes) is copied into each run's ``info`` where the run does not
+    set the key itself, so that each run says where it came from.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    dict of str to SimulationResult
+        In file order.
+
+    Raises
+    ------
+    GantryError
+        If the file is missing, not a ``.npz``, or lacks an array a result needs (the
+        message names the key, the file and what was expected).
+    """
+    import zipfile
+
+    p = Path(path)
+    if not p.is_file():
+        raise GantryError("result file not found", field="results", value=str(p), expected="an existing .npz file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "labels" not in z:
+                missing = [k for k in RESULT_KEYS if k not in z]
+                if missing:
+                    # the MSD layout of an earlier `simulate --out` (time, theta, y): histories only
+                    hint = (" (an MSD file written by an earlier gantryctl simulate --out: run the scenario again)"
+                            if {"time", "theta", "y"} <= set(z.files) else "")
+                    raise GantryError(f"not a gantryctl result file: no '{missing[0]}' array", field=missing[0],
+                                      value=f"{p.name} holds " + ", ".join(sorted(z.files)[:12]),
+                                      expected="a .npz written by gantryctl simulate --out or SimulationResult.save"
+                                               + hint)
+                res = SimulationResult.from_arrays(z)
+                return {str(res.info.get("label") or p.stem): res}
+            labels = [str(s) for s in np.atleast_1d(z["labels"])]
+            if not labels or len(set(labels)) != len(labels):
+                raise GantryError("the run labels must be distinct and at least one", field="labels", value=labels,
+                                  expected="distinct labels")
+            prov = _file_info(z, p)
+            out = {}
+            for lab in labels:
+                missing = [k for k in RESULT_KEYS if f"{lab}/{k}" not in z]
+                if missing:
+                    raise GantryError(f"run '{lab}' is incomplete", field=f"{lab}/{missing[0]}", value=p.name,
+                                      expected="every array of a result: " + ", ".join(RESULT_KEYS))
+                res = SimulationResult.from_arrays(z, prefix=f"{lab}/")
+                # the run's own info wins: only keys it lacks come from the file
+                out[lab] = dataclasses.replace(res, info={**prov, **res.info})
+            return out
+    except GantryError as exc:
+        raise exc.with_source(str(p)) if not exc.source else exc
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise GantryError(f"not a gantryctl result file ({exc})", field="results", value=str(p),
+                          expected="a .npz written by gantryctl simulate --out or SimulationResult.save") from None
 
 
 def save_arrays(path, arrays):

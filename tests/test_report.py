@@ -6,6 +6,7 @@ the figures on real runs.
 
 import base64
 import math
+from html.parser import HTMLParser
 
 import control
 import numpy as np
@@ -195,3 +196,219 @@ def test_crane_figure_panels_and_file(runs, tmp_path):
     assert out.stat().st_size > 20_000
     with pytest.raises(GantryError, match="nothing to plot"):
         crane_figure({})
+
+
+# -- ``gantryctl report`` of the files ``gantryctl simulate --out`` writes (issue 11) -------
+class _Page(HTMLParser):
+    """Images (``<img>`` attributes), tables (by id, rows of cell texts) and notes of a page."""
+
+    def __init__(self, text):
+        super().__init__()
+        self.images, self.tables, self.notes = [], {}, []
+        self._table = self._row = self._cell = self._note = None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(a)
+        elif tag == "table":
+            self._table = (a.get("id"), [])
+        elif tag == "tr" and self._table is not None:
+            self._row = []
+        elif tag in ("td", "th") and self._row is not None:
+            self._cell = []
+        elif tag == "p" and a.get("class") == "note":
+            self._note = []
+
+    def handle_data(self, data):
+        for buf in (self._cell, self._note):
+            if buf is not None:
+                buf.append(data)
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._cell is not None:
+            self._row.append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "tr" and self._row is not None:
+            self._table[1].append(self._row)
+            self._row = None
+        elif tag == "table" and self._table is not None:
+            self.tables[self._table[0]] = self._table[1]
+            self._table = None
+        elif tag == "p" and self._note is not None:
+            self.notes.append("".join(self._note))
+            self._note = None
+
+
+def _cli(capsys, *argv):
+    from gantryctl.cli import main
+
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, out, err
+
+
+def _simulate(capsys, scenario, out, t_end):
+    rc, _, err = _cli(capsys, "simulate", scenario, "--t-end", t_end, "--no-progress", "--out", out)
+    assert rc == 0, err
+    return list(np.load(out)["labels"])
+
+
+def _svg_labels(path, labels):
+    """The labels drawn as text in an SVG figure (matplotlib writes each text as a comment)."""
+    text = path.read_text(encoding="utf-8")
+    return [lab for lab in labels if f"<!-- {lab} -->" in text or f"<!-- {lab}: " in text]
+
+
+# several runs per file: cases I, II and III (2-4 runs); the MSD scenario writes one
+@pytest.mark.parametrize("scenario,t_end,n_runs", [("case3_bangbang", 1.0, 3), ("case1_flexibility", 1.0, 4),
+                                                   ("case2_beam", 0.1, 2), ("msd_pendulum", 1.0, 1)])
+def test_report_reads_every_run_of_a_simulate_out_file(tmp_path, capsys, scenario, t_end, n_runs):
+    from gantryctl.result import load_runs
+
+    f = tmp_path / f"{scenario}.npz"
+    labels = _simulate(capsys, scenario, f, t_end)
+    assert len(labels) == n_runs
+    runs = load_runs(f)
+    assert list(runs) == labels
+    crane = all("theta" in r for r in runs.values())
+    argv = ["report", f, "-o", tmp_path / "rep"] + (["--target", "2.0"] if crane else [])
+    rc, out, err = _cli(capsys, *argv)
+    assert rc == 0, err
+    page = _Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
+    # one row per run, labelled, in file order, naming its file; the numbers are the file's
+    rows = page.tables["runs"]
+    assert rows[0][:2] == ["run", "file"] and [r[:2] for r in rows[1:]] == [[lab, f.name] for lab in labels]
+    col = {h: i for i, h in enumerate(rows[0])}
+    for row, r in zip(rows[1:], runs.values()):
+        assert float(row[col["duration [s]"]]) == pytest.approx(r.time[-1] - r.time[0], rel=1e-5)
+        assert row[col["gantryctl"]] == __version__ and row[col["truncated"]] == "no"
+        if "theta" in r:
+            assert float(row[col["max |theta| [deg]"]]) == pytest.approx(np.degrees(np.abs(r["theta"]).max()),
+                                                                          rel=1e-5)
+    # every figure embedded as a real PNG, written as PNG and SVG, with every run in its legend
+    stems = ["time_histories"] + (["spectrum_theta", "closed_loop"] if crane else [])
+    assert [im["alt"] for im in page.images] == [im["alt"] for im in page.images if im["src"].startswith(
+        "data:image/png;base64,")] and len(page.images) == len(stems)
+    for im in page.images:
+        png = base64.b64decode(im["src"].split(",", 1)[1])
+        assert png[:4] == b"\x89PNG" and len(png) > 10_000
+    figs = tmp_path / "rep" / "figures"
+    for stem in stems:
+        assert (figs / f"{stem}.png").stat().st_size > 10_000
+        assert _svg_labels(figs / f"{stem}.svg", labels) == labels, stem
+    if crane:  # the metrics table: one column per run
+        assert page.tables["metrics"][0] == ["metric", *labels]
+    assert page.notes == [] and "note:" not in out
+
+
+def test_load_runs_gives_each_run_the_file_provenance(tmp_path, capsys):
+    from gantryctl.io import models_dir
+    from gantryctl.result import file_hash, load_runs, save_runs
+
+    f = tmp_path / "c3.npz"
+    _simulate(capsys, "case3_bangbang", f, 0.2)
+    runs = load_runs(f)
+    want = file_hash(models_dir() / "thesis_frame.toml")
+    for r in runs.values():
+        assert r.info["model_hash"] == want and r.info["scenario_file"].endswith("case3_bangbang.toml")
+        assert r.info["simulator"] == "full-fe"  # the run's own keys are kept
+    # save_runs / load_runs round trip, arrays bit for bit
+    g = save_runs(tmp_path / "again.npz", runs, {"note": "x"})
+    back = load_runs(g)
+    for lab, r in runs.items():
+        assert np.array_equal(back[lab].outputs, r.outputs) and back[lab].output_names == r.output_names
+        assert back[lab].info == {"note": "x", **r.info}
+    one = next(iter(runs.values()))
+    assert list(load_runs(one.save(tmp_path / "single.npz"))) == ["single"]
+
+
+def _rewrite(src, dst, edit):
+    """Copy a result file with ``edit(key, array) -> array`` applied to every entry."""
+    with np.load(src) as z:
+        arrays = {k: edit(k, z[k]) for k in z.files}
+    np.savez(dst, **arrays)
+    return dst
+
+
+def test_report_names_results_from_another_gantryctl_version(tmp_path, capsys):
+    """Issue 11 bad input: a report of results from another version says which file and
+    which version, once per file (not once per run), in the output and on the page."""
+    import json
+
+    f = tmp_path / "now.npz"
+    _simulate(capsys, "case3_bangbang", f, 0.2)
+
+    def old(key, a):
+        if key == "info" or key.endswith("/info"):
+            return np.array(json.dumps(dict(json.loads(str(a)), gantryctl="0.0.1", model_hash="0" * 64)))
+        return a
+
+    g = _rewrite(f, tmp_path / "old.npz", old)
+    rc, out, err = _cli(capsys, "report", f, g, "-o", tmp_path / "rep")
+    assert rc == 0, err
+    notes = [ln[len("note: "):] for ln in out.splitlines() if ln.startswith("note: ")]
+    h = load_results([f])[0].result.info["model_hash"]
+    mf = load_results([f])[0].result.info["model_file"]
+    assert notes == [f"old.npz: written by gantryctl 0.0.1, this is {__version__}",
+                     f"old.npz: model hash 000000000000 differs from now.npz's {h[:12]}",
+                     f"old.npz: model file {mf} changed since the run (hash 000000000000, now {h[:12]})"]
+    page = _Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
+    assert page.notes == notes
+    # the same run labels in both files: the second file's runs are named by their file
+    assert [r[0] for r in page.tables["runs"][1:]] == ["distance=3.0", "distance=6.0", "distance=12.0",
+                                                       "old/distance=3.0", "old/distance=6.0", "old/distance=12.0"]
+
+
+def test_report_names_a_model_file_changed_since_the_run(tmp_path, capsys):
+    from gantryctl.io import models_dir
+
+    for name in ("case2_beam", "ss_beam"):  # the scenario finds its frame beside it
+        (tmp_path / f"{name}.toml").write_text((models_dir() / f"{name}.toml").read_text())
+    f = tmp_path / "beam.npz"
+    _simulate(capsys, tmp_path / "case2_beam.toml", f, 0.05)
+    before = load_results([f])[0].result.info["model_hash"]
+    with open(tmp_path / "ss_beam.toml", "a") as fh:
+        fh.write("\n# edited after the run\n")
+    rc, out, err = _cli(capsys, "report", f, "-o", tmp_path / "rep")
+    assert rc == 0, err
+    from gantryctl.result import file_hash
+
+    now = file_hash(tmp_path / "ss_beam.toml")
+    assert out.count("note: ") == 1  # two runs, one file: said once
+    assert (f"note: beam.npz: model file {tmp_path / 'ss_beam.toml'} changed since the run (hash {before[:12]}, "
+            f"now {now[:12]})") in out
+
+
+def test_report_refuses_what_it_cannot_read_naming_file_and_field(tmp_path, capsys):
+    f = tmp_path / "c3.npz"
+    _simulate(capsys, "case3_bangbang", f, 0.2)
+    bad = {
+        # an array of one run missing
+        "part.npz": (lambda k, a: a, lambda arrays: arrays.pop("distance=6.0/states"),
+                     ["part.npz", "distance=6.0/states", "incomplete", "expected every array of a result"]),
+        # the layout `simulate --out` wrote for MSD scenarios before: histories only
+        "msd_old.npz": (None, None, ["msd_old.npz", "states", "no 'states' array", "run the scenario again"]),
+        "dup.npz": (lambda k, a: np.array(["x", "x"]) if k == "labels" else a, None,
+                    ["dup.npz", "labels", "distinct"]),
+        "text.npz": (None, None, ["text.npz", "not a gantryctl result file"]),
+    }
+    for name, (edit, drop, words) in bad.items():
+        p = tmp_path / name
+        if name == "msd_old.npz":
+            np.savez(p, time=np.arange(3.0), theta=np.zeros(3), y=np.zeros(3), info=np.array("{}"))
+        elif name == "text.npz":
+            p.write_text("not a zip file")
+        else:
+            with np.load(f) as z:
+                arrays = {k: edit(k, z[k]) for k in z.files}
+            if drop:
+                drop(arrays)
+            np.savez(p, **arrays)
+        rc, out, err = _cli(capsys, "report", f, p, "-o", tmp_path / "rep")
+        assert rc == 2, name
+        assert all(w in err for w in words), (name, err)
+        assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "rep" / "index.html").exists()  # nothing written before the refusal

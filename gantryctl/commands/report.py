@@ -1,11 +1,12 @@
 """Build the HTML report from saved simulation results.
 
 ``gantryctl report RESULT.npz [RESULT.npz ...] -o DIR [--target X] [--title T]`` loads
-each file (:meth:`gantryctl.result.SimulationResult.save` output; ``gantryctl demo``
-writes its runs to ``<report>/results/``), notes any file written by another gantryctl
-version or for another model (hash), and writes ``DIR/index.html`` (self-contained,
-figures embedded) with ``DIR/figures/*.png`` and ``*.svg``. The output directory is
-checked before any work.
+each file, one result (:meth:`gantryctl.result.SimulationResult.save`; ``gantryctl demo``
+writes its runs to ``<report>/results/``) or several (``gantryctl simulate SCENARIO
+--out F.npz``, every scenario kind: each run becomes its own labelled result), notes any
+file written by another gantryctl version or for another model (hash), and writes
+``DIR/index.html`` (self-contained, figures embedded) with ``DIR/figures/*.png`` and
+``*.svg``. The output directory is checked before any work.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import sys
 
 def add_arguments(p):
     """Arguments of ``gantryctl report``."""
-    p.add_argument("results", nargs="+", metavar="RESULT.npz", help="saved simulation results (.npz)")
+    p.add_argument("results", nargs="+", metavar="RESULT.npz", help="saved results (.npz): SimulationResult.save or gantryctl simulate --out (several runs)")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output directory (created if needed)")
     p.add_argument("--target", type=float, metavar="X",
                    help="target trolley position [m] of closed-loop transfers: adds the transfer-metrics table")

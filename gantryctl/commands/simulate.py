@@ -15,7 +15,7 @@ import numpy as np
 from ..analysis import summarize
 from ..errors import GantryError
 from ..guards import check_output, slack_index
-from ..result import save_arrays
+from ..result import save_runs
 from ..cases import crane_summary
 from ..simulate import load_crane_scenario, load_scenario, run_crane_scenario, run_scenario, scenario_case
 
@@ -90,11 +90,11 @@ def _slack_truncated(run, crane):
 
 
 def _provenance(source, frame_model, args, **extra):
-    """The ``info`` entry of a saved file: version, inputs and their hashes, overrides (JSON)."""
+    """The file-level ``info`` of a saved file: version, inputs and their hashes, overrides."""
     from pathlib import Path
 
     from .. import __version__
-    from ..result import _json_default, file_hash
+    from ..result import file_hash
 
     info = {"gantryctl": __version__, "scenario_file": str(source), "dt_override": args.dt,
             "t_end_override": args.t_end, "only": args.only}
@@ -105,7 +105,7 @@ def _provenance(source, frame_model, args, **extra):
         if Path(str(frame_model.source)).is_file():
             info.update(model_file=str(frame_model.source), model_hash=file_hash(frame_model.source))
     info.update(extra)
-    return np.array(json.dumps(info, default=_json_default))
+    return info
 
 
 def _run_crane(args):
@@ -121,12 +121,8 @@ def _run_crane(args):
         spec = next(s_ for s_ in scn.specs if s_.label == lab)
         summaries.append({"label": lab, **crane_summary(r, rigid=ref, frame=spec.frame),
                           "truncated": bool(r.info.get("truncated")), "t_end_s": float(r.time[-1])})
-    if args.out:  # save_results' layout (labels, <label>/...: SimulationResult.load(out, prefix=...))
-        arrays = {"labels": np.array(list(runs), dtype=str)}
-        for lab, r in runs.items():
-            arrays.update(r.to_arrays(prefix=f"{lab}/"))
-        arrays["info"] = _provenance(scn.source, scn.frame_model, args)
-        save_arrays(args.out, arrays)
+    if args.out:  # read back by result.load_runs (gantryctl report)
+        save_runs(args.out, runs, _provenance(scn.source, scn.frame_model, args))
     if args.plot:
         from ..report import save_crane_figure
 
@@ -164,9 +160,8 @@ def _run_msd(args):
            "f_theta_hz": float(peak_frequency(r["theta"], dt, fmax=3.0)),
            "f_y_hz": float(peak_frequency(y, dt, fmax=20.0)),
            "max_abs_theta_deg": float(np.degrees(np.abs(r["theta"]).max())), "max_abs_y_m": float(np.abs(y).max())}
-    if args.out:
-        save_arrays(args.out, {"time": r.time, "theta": r["theta"], "y": r["y"],
-                               "info": _provenance(source, None, args, summary=out)})
+    if args.out:  # the layout of every simulate --out file: one run, labelled by the scenario
+        save_runs(args.out, {name: r}, _provenance(source, None, args, summary=out))
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -199,12 +194,8 @@ def run(args):
     results = run_scenario(scn, progress=False if args.no_progress else None, dt=args.dt, t_end=args.t_end,
                            only=args.only)
     summaries = [summarize(r) for r in results.values()]
-    if args.out:  # save_results' layout (labels, <label>/...) plus the provenance
-        arrays = {"labels": np.array(list(results), dtype=str)}
-        for lab, res in results.items():
-            arrays.update(res.to_arrays(prefix=f"{lab}/"))
-        arrays["info"] = _provenance(scn.source, scn.frame_model, args)
-        save_arrays(args.out, arrays)
+    if args.out:
+        save_runs(args.out, results, _provenance(scn.source, scn.frame_model, args))
     if args.json:
         print(json.dumps({"scenario": scn.name, "source": scn.source, "frame": scn.frame_model.name,
                           "runs": summaries, "out": args.out}, indent=2))
