@@ -543,7 +543,21 @@ def _check_time(time):
 
 
 def _optional_series(name, value, n):
-    """``None``, or ``value`` checked by :func:`_series` to ``n`` finite samples."""
+    """``None``, or ``value`` checked by :func:`_series` to ``n`` finite samples.
+
+    Parameters
+    ----------
+    name : str
+        Field name for the error message.
+    value : array_like or None
+        The signal.
+    n : int
+        Number of samples.
+
+    Returns
+    -------
+    numpy.ndarray or None
+    """
     return None if value is None else _series(name, value, n)
 
 
@@ -651,8 +665,20 @@ def _settling(t, e, amp, pos_tol, swing_tol):
 
 
 def _overshoot(x, x0, target):
-    """Largest travel past the target [m] in the direction of the move (``max |x - target|``
-    for a move of zero length, where there is no direction)."""
+    """Largest travel past the target [m] in the direction of the move.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Trolley position [m].
+    x0, target : float
+        Start and target positions [m]; for ``x0 == target`` (no direction) the result is
+        ``max |x - target|``.
+
+    Returns
+    -------
+    float
+    """
     direction = np.sign(target - x0)
     if direction == 0:
         return float(np.max(np.abs(x - target)))
@@ -660,13 +686,35 @@ def _overshoot(x, x0, target):
 
 
 def _control_effort(uu, dt):
-    """``int u^2 dt`` by the trapezoidal rule, summed over the inputs [u^2 s]."""
+    """``int u^2 dt`` by the trapezoidal rule, summed over the inputs [u^2 s].
+
+    Parameters
+    ----------
+    uu : numpy.ndarray
+        Inputs, shape ``(n,)`` or ``(n, m)``.
+    dt : numpy.ndarray
+        Sample intervals [s], shape ``(n - 1,)``.
+
+    Returns
+    -------
+    float
+    """
     u2 = uu ** 2 if uu.ndim == 1 else np.sum(uu ** 2, axis=1)
     return float(np.sum(0.5 * (u2[1:] + u2[:-1]) * dt))
 
 
 def _peak(y):
-    """``max |y|``, NaN for a signal not given."""
+    """``max |y|``, NaN for a signal not given.
+
+    Parameters
+    ----------
+    y : numpy.ndarray or None
+        The signal.
+
+    Returns
+    -------
+    float
+    """
     return float("nan") if y is None else float(np.max(np.abs(y)))
 
 

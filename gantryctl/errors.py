@@ -80,6 +80,7 @@ def _real(name, value, expected):
 
 
 def _expected(op, unit):
+    """The expected range of a message: ``"> 0 m"`` for ``op=">"``, ``"a finite number [m]"`` for none."""
     return f"{op} 0 {unit}".strip() if op else (f"a finite number [{unit}]" if unit else "a finite number")
 
 

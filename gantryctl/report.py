@@ -1243,8 +1243,22 @@ class ResultFile:
 
 
 def _provenance_notes(p, res, ref_hash):
-    """Notes on a result from another gantryctl version or model; ``ref_hash`` is
-    ``[file name, hash]`` of the first result with a model hash (filled here)."""
+    """Notes on a result from another gantryctl version or another model.
+
+    Parameters
+    ----------
+    p : pathlib.Path
+        The result's file (named in the notes).
+    res : SimulationResult
+        The result.
+    ref_hash : list
+        ``[file name, model hash]`` of the first result that has one; filled here from
+        ``res`` while it is empty.
+
+    Returns
+    -------
+    list of str
+    """
     from . import __version__
     from .result import file_hash
 

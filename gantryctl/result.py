@@ -414,7 +414,19 @@ def save_runs(path, runs, info=None):
 
 
 def _file_info(z, path):
-    """The file-level ``info`` of a several-runs file as a dict (``{}`` if there is none)."""
+    """The file-level ``info`` of a several-runs file as a dict (``{}`` if there is none).
+
+    Parameters
+    ----------
+    z : numpy.lib.npyio.NpzFile
+        The open file.
+    path : pathlib.Path
+        Its name, for the error message.
+
+    Returns
+    -------
+    dict
+    """
     if "info" not in z:
         return {}
     try:

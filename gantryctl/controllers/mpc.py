@@ -704,7 +704,17 @@ def _horizon_steps(horizon, Ts):
 
 
 def _nlp_options(solver):
-    """Quiet, tight options of the NLP solver (``"ipopt"`` or ``"sqpmethod"`` with ``ipqp``)."""
+    """Quiet, tight options of the NLP solver.
+
+    Parameters
+    ----------
+    solver : {"ipopt", "sqpmethod"}
+        The solver (``sqpmethod`` solves its QPs with ``ipqp``).
+
+    Returns
+    -------
+    dict
+    """
     if solver == "ipopt":
         return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                 "ipopt.warm_start_init_point": "yes"}
@@ -788,7 +798,15 @@ class NonlinearMPC:
         self.reset()
 
     def _set_measurement(self, sensors, state_estimate):
-        """The sensors and the state estimator (the full state when there is no estimator)."""
+        """Set the sensors and the state estimator (the full state when there is no estimator).
+
+        Parameters
+        ----------
+        sensors : sequence of str or None
+            Measurement names.
+        state_estimate : callable or None
+            ``(t, y) -> x_hat``.
+        """
         if state_estimate is None:
             sensors = self.state_names if sensors is None else tuple(sensors)
             if tuple(sensors) != self.state_names:
@@ -801,7 +819,15 @@ class NonlinearMPC:
         self.state_estimate = state_estimate
 
     def _set_weights(self, Q, R, P, terminal_factor):
-        """``Q``, ``R``, ``P`` with the defaults of :class:`LinearMPC`."""
+        """Set ``Q``, ``R``, ``P`` with the defaults of :class:`LinearMPC`.
+
+        Parameters
+        ----------
+        Q, R, P : array_like or None
+            State, input and terminal weights (matrix or diagonal).
+        terminal_factor : float
+            Scale of the default terminal weight ``P = terminal_factor Q``.
+        """
         plant, nx = self.plant, self.plant.n_x
         qd = np.ones(nx)
         for nm, w in (("x_T", 1.0), ("theta", 1.0), ("x_T_dot", 0.1), ("theta_dot", 0.1)):
