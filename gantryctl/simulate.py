@@ -78,8 +78,9 @@ def moving_load_output_names(node_labels=()):
     return tuple(names + ["element", "on_beam"])
 
 
-def save_results(path, results):
-    """Save several results in one ``.npz`` (keys ``label/...``, read back with
+def save_results(path, results, info=None):
+    """Save several results in one ``.npz``: :func:`gantryctl.result.save_runs` (read back
+    with :func:`gantryctl.result.load_runs`, or one run with
     ``SimulationResult.load(path, prefix="label/")``).
 
     Parameters
@@ -88,21 +89,16 @@ def save_results(path, results):
         Output file, ending in ``.npz``.
     results : dict of str -> SimulationResult
         The runs, by label.
+    info : dict, optional
+        File-level provenance (JSON-ready).
 
     Returns
     -------
     Path
     """
-    p = Path(path)
-    if p.suffix != ".npz":
-        raise GantryError("results are saved as .npz", field="out", value=str(path), expected="a .npz file name")
-    arrays = {"labels": np.array(list(results), dtype=str)}
-    for lab, res in results.items():
-        arrays.update(res.to_arrays(prefix=f"{lab}/"))
-    from .result import save_arrays
+    from .result import save_runs
 
-    save_arrays(p, arrays)  # atomic: an interrupted write keeps the previous file
-    return p
+    return save_runs(path, results, info)  # atomic: an interrupted write keeps the previous file
 
 
 # --------------------------------------------------------------------------------------
