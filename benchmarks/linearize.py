@@ -137,11 +137,12 @@ def bench_case3(settings: Settings):
         ref, t_ref, nfev_ref = dop(1e-12)
         base, t_base, nfev = dop(1e-9)
         e_base = _errors(plant, base, ref)
-        # round-off floor: the compiled vs the interpreted plant (another operation order)
+        # round-off floor: the native roll vs CasADi's JIT-compiled integrator (another
+        # operation order)
         dt_f = 0.0025
         Uf = inputs(dt_f)
-        Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True).states.T[::int(round(grid / dt_f))]
-        Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=False).states.T[::int(round(grid / dt_f))]
+        Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853").states.T[::int(round(grid / dt_f))]
+        Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True, native=False).states.T[::int(round(grid / dt_f))]
         floor = _errors(plant, Xa, Xb)
         target = (max(e_base[0], floor[0]), max(e_base[1], floor[1]))
         for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
@@ -164,7 +165,10 @@ def bench_case3(settings: Settings):
                 # that floor, the smallest error any step reaches, with a 25 % margin
                 best = (min(t[2][0] for t in tried), min(t[2][1] for t in tried))
                 sat = (1.25 * best[0], 1.25 * best[1])
-                chosen = next(t for t in tried if t[2][0] <= max(target[0], sat[0]) and t[2][1] <= max(target[1], sat[1]))
+                near = [t for t in tried if t[2][0] <= max(target[0], sat[0]) and t[2][1] <= max(target[1], sat[1])]
+                # the two errors may reach their floors at different steps: then the step
+                # nearest both floors
+                chosen = near[0] if near else min(tried, key=lambda t: max(t[2][0] / best[0], t[2][1] / best[1]))
                 how = f"gantryctl's own floor {max(best):.1e} (no step reached {max(target):.1e})"
             dt, U, e = chosen
             label = f"case III ({kind}) {T:g} s, {method}"
