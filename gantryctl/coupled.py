@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .eom import CraneParams, build_crane_model, direct_field, element_field
+from .eom import CraneParams, build_crane_model, direct_field, element_field, point_field
 from . import compiled as _compiled
 from .compiled import native_vector
 from .integrate import RK4_STAGE_SAMPLE, rk_step, tableau
@@ -88,6 +88,20 @@ def _native_pass(fun, enabled):
     if not enabled or _compiled._compiler() is None:
         return native_vector(fun, enabled=False)
     return _compiled.NativeVectorFunction(_compiled.library(fun, PASS_FLAGS), fun, PASS_FLAGS)
+
+
+def _packed_inputs(ins):
+    """One packed SX input for the symbols ``ins`` and its parts shaped as they are.
+
+    A native call takes one dense input vector (each argument would cost a conversion);
+    matrices are packed column-major.
+    """
+    vin = ca.SX.sym("vin", sum(i.numel() for i in ins))
+    parts, k0 = [], 0
+    for i in ins:
+        parts.append(ca.reshape(vin[k0:k0 + i.numel()], i.size1(), i.size2()))
+        k0 += i.numel()
+    return vin, parts
 
 
 # ----------------------------------------------------------------------------------------
@@ -902,114 +916,190 @@ class CoupledSimulator:
         ``G4`` holds the element's rows of (q, v, a, a_new); ``P`` maps them to the support
         path at t (``s, sd, sdd_step``) and to ``s1, sd1, sdd1`` predicted at t + dt and
         ``hm, hc`` (Newmark's history terms) for the effective load (see :meth:`run`).
+        Output vector: ``xc1, xc_dot1, f_drive, c_e, F_contact``.
+
+        Returns
+        -------
+        tuple
+            ``(pass, input sizes, output sizes, fused pass, (flat, flat2))``: the native
+            callables of one pass and of both passes of the corrected scheme fused (None
+            for the other couplings), the sizes of the packed input's and output's parts,
+            and the two packed CasADi Functions.
         """
+        cm = self.crane_model
+        sym = self._pass_symbols()
+        rhs = self._support_rhs()
+        fn = ca.Function("gantry_pass", list(sym.values()), [self._pass_outputs(sym, rhs)])
+        ins = list(sym.values())
+        vin, parts = _packed_inputs(ins)
+        tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
+        # common-subexpression elimination: fewer instructions in the compiled pass
+        flat = ca.Function(f"gantry_pass_{tag}_{cm.n_xc}", [vin], [ca.cse(ca.densify(fn(*parts)))])
+        flat2 = ca.Function(f"gantry_fused_{tag}_{cm.n_xc}", [vin],
+                            [ca.cse(ca.densify(fn(*self._second_pass_inputs(fn, sym, parts))))])
+        fused = _native_pass(flat2, self.compile) if self.coupling == "corrected" else None
+        sizes_out = [cm.n_xc, cm.n_xc, 1, cm.n_s, 3]
+        return _native_pass(flat, self.compile), [i.numel() for i in ins], sizes_out, fused, (flat, flat2)
+
+    def _pass_symbols(self):
+        """The pass's inputs as SX symbols, in the packed input's order (name -> symbol)."""
         cm = self.crane_model
         nxc, ns, npf = cm.n_xc, cm.n_s, cm.field.n_params
         SX = ca.SX
-        xc = SX.sym("xc", nxc)
-        G4 = SX.sym("G4", 4, ns)
-        y0e = SX.sym("y0e", ns)
-        u0, u1 = SX.sym("u0", 3, 3), SX.sym("u1", 3)  # u0 columns: inputs at the RK4 stages
-        pf0, pf1 = SX.sym("pf0", npf), SX.sym("pf1", npf)
-        Ge = SX.sym("Ge", ns, ns)
-        pc = SX.sym("pc", self.p_crane.size)
-        Pm = SX.sym("P", 8, 4)
-        t0, h, dt, a0, a1c = SX.sym("t0"), SX.sym("h"), SX.sym("dt"), SX.sym("a0"), SX.sym("a1")
-        m = self.m_move
-        G = ca.mtimes(Pm, G4)
-        # RK4 with the support on the step's constant-acceleration path and the inputs
-        # sampled at the stage times (a zero-order hold would make smooth drives first order)
-        s0, sd0, sdd0 = G[0, :].T, G[1, :].T, G[2, :].T
-        p0 = ca.vertcat(pc, pf0)
+        return {"xc": SX.sym("xc", nxc), "G4": SX.sym("G4", 4, ns), "y0e": SX.sym("y0e", ns),
+                "u0": SX.sym("u0", 3, 3),  # columns: the inputs at the RK4 stages
+                "u1": SX.sym("u1", 3), "pf0": SX.sym("pf0", npf), "pf1": SX.sym("pf1", npf),
+                "Ge": SX.sym("Ge", ns, ns), "pc": SX.sym("pc", self.p_crane.size), "P": SX.sym("P", 8, 4),
+                "t0": SX.sym("t0"), "h": SX.sym("h"), "dt": SX.sym("dt"), "a0": SX.sym("a0"), "a1": SX.sym("a1")}
 
+    def _shapes(self):
+        """``(x, pf) -> (N, N', N'')`` (3 x n_s each) of the support field, from the field itself."""
+        cm = self.crane_model
+        zs, xs, pf = ca.SX.sym("zs", cm.n_s), ca.SX.sym("xs"), ca.SX.sym("pf", cm.field.n_params)
+        N = ca.jacobian(ca.vertcat(*cm.field(xs, zs, pf)), zs)  # the field is linear in zs
+        dN = ca.reshape(ca.jacobian(ca.vec(N), xs), 3, cm.n_s)
+        ddN = ca.reshape(ca.jacobian(ca.vec(dN), xs), 3, cm.n_s)
+        return ca.Function("shapes", [xs, pf], [N, dN, ddN])
+
+    @property
+    def _point_form(self):
+        """True: the crane is evaluated on the contact point's motion (beam-element fields)."""
+        return self.crane_model.n_s > 3
+
+    def _support_rhs(self):
+        """``rhs(xc, s, sd, sdd, u, pc, pf) -> (xc_dot, F, f_drive)``: the crane on the support.
+
+        A beam-element field (``n_s > 3``) is seen by the crane only through the contact
+        point: the support coordinates become its displacement, slope and curvature and
+        their rates (``N s, N' s, N'' s``, see :func:`gantryctl.eom.point_field`), and
+        ``F`` is the force on the point (``f_s = N^T F``). The same equations as the crane
+        differentiated through the 12 element DOFs, in about a third of the instructions.
+        Other fields keep :attr:`CraneModel.crane_rhs`, and ``F`` is ``f_s``.
+        """
+        cm = self.crane_model
+        if not self._point_form:
+            return lambda x, s, sd, sdd, u, pc, pf: cm.crane_rhs(x, s, sd, sdd, u, ca.vertcat(pc, pf))
+        pm = build_crane_model(point_field(), options=cm.options)
+        shapes = self._shapes()
+        ix = cm.crane_state_names.index("x_T")
+
+        def rhs(x, s, sd, sdd, u, pc, pf):
+            x_T = x[ix]
+            Ns = shapes(x_T, pf)
+
+            def point(v):
+                return ca.vertcat(*(ca.mtimes(D, v) for D in Ns))
+
+            xcd, f, drive = pm.crane_rhs(x, point(s), point(sd), point(sdd), u, ca.vertcat(pc, x_T))
+            return xcd, f[:3], drive
+
+        return rhs
+
+    def _pass_outputs(self, sym, rhs):
+        """The packed output ``xc1, xc_dot1, f_drive, c_e, F_contact`` of one pass."""
+        G = ca.mtimes(sym["P"], sym["G4"])
+        xc1 = self._crane_step(sym, rhs, G)
+        force = self._force_function(rhs)
+        xcd1, drive, c_e, F_pt = force(xc1, *(G[i, :].T for i in range(3, 8)), sym["y0e"], sym["u1"], sym["pf1"],
+                                       sym["Ge"], sym["pc"], sym["a0"], sym["a1"])
+        return ca.vertcat(*[ca.vec(o) for o in (xc1, xcd1, drive, c_e, F_pt)])
+
+    @staticmethod
+    def _crane_step(sym, rhs, G):
+        """RK4 of the crane over ``[t0, t0 + h]`` on the step's support path.
+
+        The support follows the step's constant-acceleration path from the rows
+        ``(s, sd, sdd_step)`` of ``G``; the inputs are sampled at the stage times (a
+        zero-order hold would make smooth drives first order).
+        """
+        s0, sd0, sdd0 = G[0, :].T, G[1, :].T, G[2, :].T
+        t0, h, u0 = sym["t0"], sym["h"], sym["u0"]
         c_rk = tableau("rk4")[2]
 
         def f(x, i):
             tt = t0 + c_rk[i] * h
             u = u0[:, RK4_STAGE_SAMPLE[i]]
-            return cm.crane_rhs(x, s0 + tt * sd0 + 0.5 * tt**2 * sdd0, sd0 + tt * sdd0, sdd0, u, p0)[0]
+            return rhs(x, s0 + tt * sd0 + 0.5 * tt**2 * sdd0, sd0 + tt * sdd0, sdd0, u, sym["pc"], sym["pf0"])[0]
 
-        xc1 = rk_step(f, xc, h)
-        # the force half is built on symbols (Jacobians need them) and then applied to
-        # the predicted motion
+        return rk_step(f, sym["xc"], h)
+
+    def _force_function(self, rhs):
+        """``force_part``: the crane at the step's end on the force element, and its load ``c_e``.
+
+        Built on symbols (the Jacobians need them) and then applied to the predicted
+        motion. The moving terms ``U V`` are kept implicit in Newmark (on its left-hand
+        side), so the explicit load adds them back at the predicted motion; Woodbury then
+        gives ``q1 = y - Z_e W y_e`` with ``y = y0 + Z_e b_e``, ``y_e = y0_e + G_e b_e``.
+        """
+        cm = self.crane_model
+        nxc, ns, npf = cm.n_xc, cm.n_s, cm.field.n_params
+        SX = ca.SX
         xcs = SX.sym("xc1", nxc)
-        s1, sd1, sdd1, hm, hc = (SX.sym(nm_, ns) for nm_ in ("s1", "sd1", "sdd1", "hm", "hc"))
-        xcd1, f_s, drive = cm.crane_rhs(xcs, s1, sd1, sdd1, u1, ca.vertcat(pc, pf1))
+        s1, sd1, sdd1, hm, hc, y0e = (SX.sym(nm_, ns) for nm_ in ("s1", "sd1", "sdd1", "hm", "hc", "y0e"))
+        u1, pf1, Ge, pc = SX.sym("u1", 3), SX.sym("pf1", npf), SX.sym("Ge", ns, ns), SX.sym("pc", self.p_crane.size)
+        a0, a1c = SX.sym("a0"), SX.sym("a1")
+        xcd1, F, drive = rhs(xcs, s1, sd1, sdd1, u1, pc, pf1)
         names = cm.crane_state_names
         x1, xd1 = xcs[names.index("x_T")], xcs[names.index("x_T_dot")]
-        xdd1 = xcd1[names.index("x_T_dot")]
-        # interpolation at the contact point and its x-derivatives, from the field itself
-        zs, xs = SX.sym("zs", ns), SX.sym("xs")
-        Ns = ca.jacobian(ca.vertcat(*cm.field(xs, zs, pf1)), zs)
-        dNs = ca.reshape(ca.jacobian(ca.vec(Ns), xs), 3, ns)
-        ddNs = ca.reshape(ca.jacobian(ca.vec(dNs), xs), 3, ns)
-        N, dN, ddN = (ca.substitute(E, xs, x1) for E in (Ns, dNs, ddNs))
-        if self.moving_mass == "total":
-            # the thesis' arrangement: (m_T + m_p) rides on the frame as a moving mass
-            # (Eq. 12-16); unstable with an elastic cable (the payload is not rigidly there)
-            Vm, Vc, Vk = m * N, (2 * m * xd1) * dN, m * (xd1**2 * ddN + xdd1 * dN)
-        else:
-            # exact linearisation of the crane force in the support motion: -J_a is the
-            # crane's instantaneous effective mass (Schur complement: m_T + m_p for a rigid
-            # cable, about m_T for an elastic one, ~0 along x for a free-rolling trolley)
-            Vm = -ca.jacobian(f_s, sdd1)
-            if self.implicit == "full":
-                Vc, Vk = -ca.jacobian(f_s, sd1), -ca.jacobian(f_s, s1)
-            else:  # velocity and displacement dependence of the crane force stay explicit
-                Vc, Vk = SX.zeros(Vm.size1(), ns), SX.zeros(Vm.size1(), ns)
-        if ns > 3:
-            # f_s = N^T F (the crane touches at a point): factor every block as N^T V
-            Proj = ca.solve(ca.mtimes(N, N.T), N)
-            if self.moving_mass != "total":
-                Vm, Vc, Vk = (ca.mtimes(Proj, X) for X in (Vm, Vc, Vk))
-            U = N.T
-            F_pt = ca.mtimes(Proj, f_s)
-        else:
-            if self.moving_mass == "total":
-                Vm, Vc, Vk = (ca.mtimes(N.T, X) for X in (Vm, Vc, Vk))
-            U = SX.eye(ns)
-            F_pt = ca.mtimes(N, f_s)
+        N, dN, ddN = self._shapes()(x1, pf1)
+        Vm, Vc, Vk, U, f_s, F_pt = self._implicit_blocks(F, (s1, sd1, sdd1), (N, dN, ddN), xd1,
+                                                        xcd1[names.index("x_T_dot")])
         r = U.size2()
-        # f_s holds the moving terms at the predicted motion; Newmark keeps them
-        # implicit, so add them back here and put U V on the left-hand side
         b_e = f_s + ca.mtimes(U, ca.mtimes(Vm, sdd1 + hm) + ca.mtimes(Vc, sd1 + hc) + ca.mtimes(Vk, s1))
         B = Vk + a0 * Vm + a1c * Vc
         W = ca.mtimes(U, ca.solve(SX.eye(r) + ca.mtimes(B, ca.mtimes(Ge, U)), B))
-        # Woodbury: q1 = y - Z_e W y_e, y = y0 + Z_e b_e, y_e = y0_e + G_e b_e
         c_e = b_e - ca.mtimes(W, y0e + ca.mtimes(Ge, b_e))
-        force = ca.Function("force_part", [xcs, s1, sd1, sdd1, hm, hc, y0e, u1, pf1, Ge, pc, a0, a1c],
-                            [xcd1, drive, c_e, F_pt])
-        xcd1, drive, c_e, F_pt = force(xc1, *(G[i, :].T for i in range(3, 8)), y0e, u1, pf1, Ge, pc, a0, a1c)
-        ins = [xc, G4, y0e, u0, u1, pf0, pf1, Ge, pc, Pm, t0, h, dt, a0, a1c]
-        outs = [xc1, xcd1, drive, c_e, F_pt]
-        fn = ca.Function("gantry_pass", ins, [ca.vertcat(*[ca.vec(o) for o in outs])])
-        # one packed input, one dense packed output: each argument would cost a conversion
-        n_in = sum(i.numel() for i in ins)
-        vin = SX.sym("vin", n_in)
-        parts, k0 = [], 0
-        for i in ins:
-            parts.append(ca.reshape(vin[k0:k0 + i.numel()], i.size1(), i.size2()))
-            k0 += i.numel()
-        tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
-        # common-subexpression elimination: ~12 % fewer instructions in the compiled pass
-        flat = ca.Function(f"gantry_pass_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts)))])
-        # both passes of the corrected scheme in one call: the second pass needs only the
-        # moving element's rows of the first pass's Newmark solution,
-        # q1_e = y0_e + G_e c_e, a_new_e = a0 q1_e - hm_e (hm = a0 q + a2 v + a3 a)
-        pr = dict(zip(("xc", "G4", "y0e", "u0", "u1", "pf0", "pf1", "Ge", "pc", "P", "t0", "h", "dt", "a0", "a1"),
-                      parts))
-        out1 = fn(*parts)
-        c1 = out1[2 * nxc + 1:2 * nxc + 1 + ns]
-        G4p = pr["G4"]
-        hm_e = ca.mtimes(pr["P"][6, :], G4p).T
+        return ca.Function("force_part", [xcs, s1, sd1, sdd1, hm, hc, y0e, u1, pf1, Ge, pc, a0, a1c],
+                           [xcd1, drive, c_e, F_pt])
+
+    def _implicit_blocks(self, F, motion, shapes, xd1, xdd1):
+        """The moving terms Newmark keeps implicit, factored as ``U (Vm sdd + Vc sd + Vk s)``.
+
+        Returns ``(Vm, Vc, Vk, U, f_s, F_contact)``. ``moving_mass="total"``: the thesis'
+        arrangement, ``(m_T + m_p)`` riding on the frame as a moving mass with its Coriolis
+        and centrifugal blocks (Eq. 12-16; unstable with an elastic cable, whose payload is
+        not rigidly there). ``"effective"``: the exact linearisation of the crane force in
+        the support motion; ``-dF/dsdd`` is the crane's instantaneous effective mass (Schur
+        complement: ``m_T + m_p`` for a rigid cable, about ``m_T`` for an elastic one,
+        ~0 along x for a free-rolling trolley); with ``implicit="mass"`` the velocity and
+        displacement dependence stays explicit.
+        """
+        s1, sd1, sdd1 = motion
+        N, dN, ddN = shapes
+        ns = s1.numel()
+        m = self.m_move
+        if self.moving_mass == "total":
+            Vm, Vc, Vk = m * N, (2 * m * xd1) * dN, m * (xd1**2 * ddN + xdd1 * dN)
+        else:
+            Vm = -ca.jacobian(F, sdd1)
+            if self.implicit == "full":
+                Vc, Vk = -ca.jacobian(F, sd1), -ca.jacobian(F, s1)
+            else:
+                Vc, Vk = ca.SX.zeros(Vm.size1(), ns), ca.SX.zeros(Vm.size1(), ns)
+        if self._point_form:
+            # the crane touches at a point: every block is N^T V (F is already the point force)
+            return Vm, Vc, Vk, N.T, ca.mtimes(N.T, F), F
+        if self.moving_mass == "total":
+            Vm, Vc, Vk = (ca.mtimes(N.T, X) for X in (Vm, Vc, Vk))
+        return Vm, Vc, Vk, ca.SX.eye(ns), F, ca.mtimes(N, F)
+
+    @staticmethod
+    def _second_pass_inputs(fn, sym, parts):
+        """The inputs of the corrected scheme's second pass, as expressions of the first's.
+
+        The second pass needs only the moving element's rows of the first pass's Newmark
+        solution: ``q1_e = y0_e + G_e c_e`` and ``a_new_e = a0 q1_e - hm_e``
+        (``hm = a0 q + a2 v + a3 a``), which replace the ``a_new`` row of ``G4``.
+        """
+        pr = dict(zip(sym, parts))
+        nxc, ns = sym["xc"].numel(), sym["y0e"].numel()
+        c1 = fn(*parts)[2 * nxc + 1:2 * nxc + 1 + ns]
+        G4 = pr["G4"]
+        hm_e = ca.mtimes(pr["P"][6, :], G4).T
         a_new = pr["a0"] * (pr["y0e"] + ca.mtimes(pr["Ge"], c1)) - hm_e
-        G4b = ca.vertcat(G4p[0:3, :], a_new.T)
-        parts2 = list(parts)
-        parts2[1] = G4b
-        flat2 = ca.Function(f"gantry_fused_{tag}_{nxc}", [vin], [ca.cse(ca.densify(fn(*parts2)))])
-        fused = _native_pass(flat2, self.compile) if self.coupling == "corrected" else None
-        return (_native_pass(flat, self.compile), [i.numel() for i in ins], [nxc, nxc, 1, ns, 3], fused,
-                (flat, flat2))
+        out = list(parts)
+        out[list(sym).index("G4")] = ca.vertcat(G4[0:3, :], a_new.T)
+        return out
 
     def static_state(self, x_T, xc0, u0=None):
         """Frame deflection under the crane at rest at ``x_T`` (fixed-point passes).

@@ -62,6 +62,7 @@ __all__ = [
     "element_field",
     "modal_element_field",
     "modal_beam_field",
+    "point_field",
     "static_stretch",
     "check_swing_angles",
 ]
@@ -303,6 +304,32 @@ def element_field():
         return _element_uvw(x_T, s, p[0], p[1])
 
     return SupportField("element", 12, ("x0", "L"), func, key=("element",))
+
+
+def point_field():
+    """The support motion at the contact point itself: a local quadratic in ``x_T``.
+
+    ``(u, v, w) = a + b (x_T - x_bar) + c (x_T - x_bar)^2 / 2`` with ``s = (a, b, c)``
+    (3 + 3 + 3 values [m, -, 1/m]) and the parameter ``x_bar`` [m]. Evaluated at
+    ``x_bar = x_T`` the crane's equations see exactly the displacement ``a``, slope ``b``
+    and curvature ``c`` of the support under the trolley and their time derivatives
+    (Lagrange's equations need no higher x-derivative), so any smooth field gives the
+    same equations through ``a = N s_e, b = N' s_e, c = N'' s_e`` (and likewise for the
+    rates): the coupled pass evaluates the shape functions once per stage instead of
+    differentiating the crane through the 12 element DOFs. The generalized force on
+    ``a`` is then the point force ``F`` on the support (``f_s = N^T F``).
+
+    Returns
+    -------
+    SupportField
+    """
+
+    def func(x_T, s, p):
+        d = x_T - p[0]
+        U = s[0:3] + s[3:6] * d + 0.5 * d * d * s[6:9]
+        return U[0], U[1], U[2]
+
+    return SupportField("point", 9, ("x_bar",), func, key=("point",))
 
 
 def modal_element_field(n_modes):
