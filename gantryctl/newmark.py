@@ -111,31 +111,76 @@ NEWMARK_C = r"""
 
 typedef long long ci;
 
+/* the dot of row i of L with w over columns [j0, jend) in four interleaved sums (s0 gets the
+   remainder): the arithmetic band_solve uses for every row */
+static inline void dot4(const double* restrict Li, const double* restrict w, int j0, int jend, double* s) {
+    int j;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    for (j = j0; j + 3 < jend; j += 4) {
+        s0 += Li[j] * w[j]; s1 += Li[j + 1] * w[j + 1]; s2 += Li[j + 2] * w[j + 2]; s3 += Li[j + 3] * w[j + 3];
+    }
+    for (; j < jend; j++) s0 += Li[j] * w[j];
+    s[0] = s0; s[1] = s1; s[2] = s2; s[3] = s3;
+}
+
 /* solve L L^T x = b in the permuted numbering; b (original numbering, n) -> x (original, n).
    Row i of L is stored from its first nonzero column on: Le[rp[i] + j - first[i]] = L[i][j],
-   the diagonal slot holding 1 / L[i][i]; rows of b before `start` are zero. */
+   the diagonal slot holding 1 / L[i][i]; rows of b before `start` are zero.
+   Two rows at a time in both sweeps, each with the arithmetic of one row at a time (the same
+   products summed in the same order): the solve is a chain of dependent rows, and the second
+   row's work that does not wait for the first (its dot up to column i - 1; its updates of the
+   columns below) overlaps the first's. */
 static void band_solve(int n, const double* restrict Le, const ci* restrict rp, const int* restrict first,
                        const int* restrict perm, double* restrict w, const double* restrict b,
                        double* restrict x, int start) {
     int i, j;
     for (i = 0; i < start; i++) w[i] = 0.0;
     for (i = start; i < n; i++) w[i] = b[perm[i]];
-    for (i = start; i < n; i++) { /* forward: dot form */
+    for (i = start; i < n; i += 2) { /* forward, dot form */
         const double* Li = Le + rp[i] - first[i];   /* Li[j] = L[i][j] */
         int j0 = first[i] > start ? first[i] : start;
-        double s0 = 0.0, s1_ = 0.0, s2 = 0.0, s3 = 0.0;
-        for (j = j0; j + 3 < i; j += 4) {
-            s0 += Li[j] * w[j]; s1_ += Li[j + 1] * w[j + 1]; s2 += Li[j + 2] * w[j + 2]; s3 += Li[j + 3] * w[j + 3];
+        double s[4], t[4];
+        if (i + 1 < n) {
+            /* row r = i + 1 up to column i - 1; its column-i term goes last into the sum the
+               one-row loop puts it in (s3 when it closes a group of four, else s0) */
+            const int r = i + 1;
+            const double* Lr = Le + rp[r] - first[r];
+            int j1 = first[r] > start ? first[r] : start, m = r - j1, last;
+            if (m <= 0) {
+                t[0] = t[1] = t[2] = t[3] = 0.0;
+                last = -1;
+            } else if (m % 4 == 0) {
+                dot4(Lr, w, j1, i - 3, t);
+                t[0] += Lr[i - 3] * w[i - 3]; t[1] += Lr[i - 2] * w[i - 2]; t[2] += Lr[i - 1] * w[i - 1];
+                last = 3;
+            } else {
+                dot4(Lr, w, j1, i, t);
+                last = 0;
+            }
+            dot4(Li, w, j0, i, s);
+            w[i] = (w[i] - ((s[0] + s[1]) + (s[2] + s[3]))) * Li[i];
+            if (last >= 0) t[last] += Lr[i] * w[i];
+            w[r] = (w[r] - ((t[0] + t[1]) + (t[2] + t[3]))) * Lr[r];
+        } else {
+            dot4(Li, w, j0, i, s);
+            w[i] = (w[i] - ((s[0] + s[1]) + (s[2] + s[3]))) * Li[i];
         }
-        for (; j < i; j++) s0 += Li[j] * w[j];
-        w[i] = (w[i] - ((s0 + s1_) + (s2 + s3))) * Li[i];
     }
-    for (i = n - 1; i >= 0; i--) { /* backward: axpy form with row i of L */
+    for (i = n - 1; i >= 1; i -= 2) { /* backward, axpy form: rows i and h = i - 1 */
         const double* Li = Le + rp[i] - first[i];
-        double xi = w[i] * Li[i];
+        const double* Lh = Le + rp[i - 1] - first[i - 1];
+        const int fi = first[i], fh = first[i - 1], both = fi > fh ? fi : fh;
+        double xi = w[i] * Li[i], xh;
         w[i] = xi;
-        for (j = first[i]; j < i; j++) w[j] -= Li[j] * xi;
+        if (fi <= i - 1) w[i - 1] -= Li[i - 1] * xi;
+        xh = w[i - 1] * Lh[i - 1];
+        w[i - 1] = xh;
+        /* each column takes row i's update, then row h's */
+        for (j = fi; j < fh && j < i - 1; j++) w[j] -= Li[j] * xi;
+        for (j = fh; j < fi && j < i - 1; j++) w[j] -= Lh[j] * xh;
+        for (j = both; j < i - 1; j++) w[j] = (w[j] - Li[j] * xi) - Lh[j] * xh;
     }
+    if (i == 0) w[0] *= Le[rp[0] - first[0]]; /* row 0: the diagonal alone */
     for (i = 0; i < n; i++) x[perm[i]] = w[i];
 }
 
