@@ -928,9 +928,8 @@ class CoupledSimulator:
         """
         cm = self.crane_model
         sym = self._pass_symbols()
-        rhs = self._support_rhs()
-        fn = ca.Function("gantry_pass", list(sym.values()), [self._pass_outputs(sym, rhs)])
         ins = list(sym.values())
+        fn = ca.Function("gantry_pass", ins, [self._pass_outputs(sym, self._support_rhs())])
         vin, parts = _packed_inputs(ins)
         tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
         # common-subexpression elimination: fewer instructions in the compiled pass
