@@ -1041,22 +1041,26 @@ class CoupledSimulator:
         names = cm.crane_state_names
         x1, xd1 = xcs[names.index("x_T")], xcs[names.index("x_T_dot")]
         N, dN, ddN = self._shapes()(x1, pf1)
-        Vm, Vc, Vk, U, f_s, F_pt = self._implicit_blocks(F, (s1, sd1, sdd1), (N, dN, ddN), xd1,
-                                                        xcd1[names.index("x_T_dot")])
+        Vm, Vc, Vk, U, g, F_pt = self._implicit_blocks(F, (s1, sd1, sdd1), (N, dN, ddN), xd1,
+                                                      xcd1[names.index("x_T_dot")])
         r = U.size2()
-        b_e = f_s + ca.mtimes(U, ca.mtimes(Vm, sdd1 + hm) + ca.mtimes(Vc, sd1 + hc) + ca.mtimes(Vk, s1))
+        # f_s = U g holds the moving terms at the predicted motion; Newmark keeps them
+        # implicit, so add them back here (U V goes on the left-hand side)
+        b_e = ca.mtimes(U, g + ca.mtimes(Vm, sdd1 + hm) + ca.mtimes(Vc, sd1 + hc) + ca.mtimes(Vk, s1))
         B = Vk + a0 * Vm + a1c * Vc
-        W = ca.mtimes(U, ca.solve(SX.eye(r) + ca.mtimes(B, ca.mtimes(Ge, U)), B))
-        c_e = b_e - ca.mtimes(W, y0e + ca.mtimes(Ge, b_e))
+        # W y_e with W = U (I + B G_e U)^{-1} B applied right to left: an r x r solve of one
+        # right-hand side, W itself (n_s x n_s) never formed
+        cap = SX.eye(r) + ca.mtimes(B, ca.mtimes(Ge, U))
+        c_e = b_e - ca.mtimes(U, ca.solve(cap, ca.mtimes(B, y0e + ca.mtimes(Ge, b_e))))
         return ca.Function("force_part", [xcs, s1, sd1, sdd1, hm, hc, y0e, u1, pf1, Ge, pc, a0, a1c],
                            [xcd1, drive, c_e, F_pt])
 
     def _implicit_blocks(self, F, motion, shapes, xd1, xdd1):
         """The moving terms Newmark keeps implicit, factored as ``U (Vm sdd + Vc sd + Vk s)``.
 
-        Returns ``(Vm, Vc, Vk, U, f_s, F_contact)``. ``moving_mass="total"``: the thesis'
-        arrangement, ``(m_T + m_p)`` riding on the frame as a moving mass with its Coriolis
-        and centrifugal blocks (Eq. 12-16; unstable with an elastic cable, whose payload is
+        Returns ``(Vm, Vc, Vk, U, g, F_contact)``, the crane force on the support being
+        ``f_s = U g``. ``moving_mass="total"``: the thesis' arrangement, ``(m_T + m_p)``
+        riding on the frame as a moving mass with its Coriolis and centrifugal blocks (Eq. 12-16; unstable with an elastic cable, whose payload is
         not rigidly there). ``"effective"``: the exact linearisation of the crane force in
         the support motion; ``-dF/dsdd`` is the crane's instantaneous effective mass (Schur
         complement: ``m_T + m_p`` for a rigid cable, about ``m_T`` for an elastic one,
@@ -1077,7 +1081,7 @@ class CoupledSimulator:
                 Vc, Vk = ca.SX.zeros(Vm.size1(), ns), ca.SX.zeros(Vm.size1(), ns)
         if self._point_form:
             # the crane touches at a point: every block is N^T V (F is already the point force)
-            return Vm, Vc, Vk, N.T, ca.mtimes(N.T, F), F
+            return Vm, Vc, Vk, N.T, F, F
         if self.moving_mass == "total":
             Vm, Vc, Vk = (ca.mtimes(N.T, X) for X in (Vm, Vc, Vk))
         return Vm, Vc, Vk, ca.SX.eye(ns), F, ca.mtimes(N, F)
