@@ -761,6 +761,37 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     -------
     Scenario
     """
+    # each step raises on its own fields; their order is the order the errors are reported in
+    s = _scenario_table(data)
+    name = s.get("name") or Path(source).stem
+    frame_model = _frame_model(s, base)
+    loads = _scenario_loads(s)
+    masses = _scenario_masses(s)
+    force = _scenario_force(s)
+    trajs = _scenario_trajectories(s)
+    dt, t_end, damping = _scenario_timing(s)
+    runs = _scenario_runs(loads, masses, force, trajs)
+    g = check_positive("scenario.g", s.get("g", STANDARD_GRAVITY), unit="m/s^2")
+    heaviest = max(max(masses) * g, float(np.linalg.norm(force)) if force is not None else 0.0)
+    check_static_sag(frame_model.frame, heaviest, field="scenario.mass" if force is None else "scenario.force")
+    settings = _scenario_settings(s, frame_model.frame)
+    return Scenario(name=name, description=s.get("description", ""), source=source, frame_model=frame_model,
+                    runs=tuple(runs), dt=dt, t_end=t_end, damping=damping, settings=settings)
+
+
+def _scenario_table(data):
+    """The ``[scenario]`` table of a case-II file, with its keys and case checked.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed file.
+
+    Returns
+    -------
+    dict
+        ``data["scenario"]``.
+    """
     if not isinstance(data, dict) or not isinstance(data.get("scenario"), dict):
         raise GantryError("missing [scenario] table", field="scenario", expected="a [scenario] table")
     s = data["scenario"]
@@ -772,8 +803,22 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     if case != "II":
         raise GantryError("only load case II scenarios are handled here", field="scenario.case", value=case,
                           expected="II")
-    name = s.get("name") or Path(source).stem
-    frame_model = _frame_model(s, base)
+    return s
+
+
+def _scenario_loads(s):
+    """The load models ``scenario.loads`` names (default ``["mass"]``).
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+
+    Returns
+    -------
+    list of str
+        Each ``"force"`` or ``"mass"``.
+    """
     loads = s.get("loads", ["mass"])
     loads = [loads] if isinstance(loads, str) else loads
     if not isinstance(loads, list) or not loads:
@@ -782,6 +827,22 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     for ld in loads:
         if ld not in ("force", "mass"):
             raise GantryError("unknown load model", field="scenario.loads", value=ld, expected='"force" or "mass"')
+    return loads
+
+
+def _scenario_masses(s):
+    """The trolley masses ``scenario.mass`` gives (one number or a list).
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+
+    Returns
+    -------
+    list of float
+        Masses [kg], each > 0.
+    """
     masses = s.get("mass")
     if masses is None:
         raise GantryError("missing required key", field="scenario.mass", expected="trolley mass [kg] (or a list)")
@@ -792,32 +853,82 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     for mv in masses:
         if isinstance(mv, (bool, str)):
             raise GantryError("must be a number", field="scenario.mass", value=mv, expected="> 0 kg")
-    masses = [check_positive("scenario.mass", mv, unit="kg") for mv in masses]
+    return [check_positive("scenario.mass", mv, unit="kg") for mv in masses]
+
+
+def _scenario_force(s):
+    """The explicit moving force ``scenario.force``, if given.
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+
+    Returns
+    -------
+    tuple of 3 float or None
+        ``(Fx, Fy, Fz)`` [N] in global axes.
+    """
     force = s.get("force")
-    if force is not None:
-        try:
-            fa = np.asarray(force, dtype=float) if not isinstance(force, (str, bool, dict)) else np.zeros(0)
-        except (TypeError, ValueError):
-            fa = np.zeros(0)
-        if fa.shape != (3,) or not np.all(np.isfinite(fa)):
-            raise GantryError("force must be 3 finite components", field="scenario.force", value=force,
-                              expected="[Fx, Fy, Fz] in N")
-        force = tuple(float(v) for v in fa)
+    if force is None:
+        return None
+    try:
+        fa = np.asarray(force, dtype=float) if not isinstance(force, (str, bool, dict)) else np.zeros(0)
+    except (TypeError, ValueError):
+        fa = np.zeros(0)
+    if fa.shape != (3,) or not np.all(np.isfinite(fa)):
+        raise GantryError("force must be 3 finite components", field="scenario.force", value=force,
+                          expected="[Fx, Fy, Fz] in N")
+    return tuple(float(v) for v in fa)
+
+
+def _scenario_trajectories(s):
+    """The trolley trajectories: ``[scenario.trajectory]`` or ``[[scenario.trajectories]]``.
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+
+    Returns
+    -------
+    list of (str, Trajectory)
+        Label and trajectory of each, in the file's order.
+    """
     if ("trajectory" in s) == ("trajectories" in s):
         raise GantryError("give [scenario.trajectory] or [[scenario.trajectories]]", field="scenario.trajectory",
                           expected="exactly one of the two")
     if "trajectory" in s:
         tr = trajectory_from_dict(s["trajectory"], field="scenario.trajectory")
-        trajs = [(str(s["trajectory"].get("label", "")), tr)]
-    else:
-        trajs = []
-        if not isinstance(s["trajectories"], list) or not s["trajectories"]:
-            raise GantryError("must list at least one trajectory", field="scenario.trajectories",
-                              value=s["trajectories"] if not isinstance(s["trajectories"], dict) else "a table",
-                              expected="[[scenario.trajectories]] tables")
-        for i, td in enumerate(s["trajectories"]):
-            tr = trajectory_from_dict(td, field=f"scenario.trajectories[{i}]")
-            trajs.append((str(td.get("label", f"T{i + 1}")), tr))
+        return [(str(s["trajectory"].get("label", "")), tr)]
+    trajs = []
+    if not isinstance(s["trajectories"], list) or not s["trajectories"]:
+        raise GantryError("must list at least one trajectory", field="scenario.trajectories",
+                          value=s["trajectories"] if not isinstance(s["trajectories"], dict) else "a table",
+                          expected="[[scenario.trajectories]] tables")
+    for i, td in enumerate(s["trajectories"]):
+        tr = trajectory_from_dict(td, field=f"scenario.trajectories[{i}]")
+        trajs.append((str(td.get("label", f"T{i + 1}")), tr))
+    return trajs
+
+
+def _scenario_timing(s):
+    """Time step, end time and damping ratio of a scenario.
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+
+    Returns
+    -------
+    dt : float
+        Time step [s].
+    t_end : float or None
+        End time [s], >= dt (None: the beam exit of a constant-velocity run).
+    damping : float
+        Rayleigh damping ratio [-], 0 <= damping < 1.
+    """
     dt = check_positive("scenario.dt", s.get("dt"), unit="s")
     t_end = s.get("t_end")
     if t_end is not None:
@@ -829,15 +940,52 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
     if damping >= 1.0:
         raise GantryError("damping ratio out of range", field="scenario.damping", value=damping,
                           expected="0 <= damping < 1")
+    return dt, t_end, damping
+
+
+def _scenario_runs(loads, masses, force, trajs):
+    """Every combination of load model, mass and trajectory, as :class:`Case2Spec`.
+
+    Parameters
+    ----------
+    loads : list of str
+        Load models.
+    masses : list of float
+        Trolley masses [kg].
+    force : tuple of float or None
+        Explicit moving force [N]; used by the force runs only.
+    trajs : list of (str, Trajectory)
+        Labelled trajectories.
+
+    Returns
+    -------
+    list of Case2Spec
+        Labelled ``load[/mass][/trajectory]``, naming only what varies.
+    """
     runs = []
     for ld in loads:
         for mv in masses:
             for tl, tr in trajs:
                 parts = [ld] + ([f"{mv:g}kg"] if len(masses) > 1 else []) + ([tl] if len(trajs) > 1 and tl else [])
                 runs.append(Case2Spec("/".join(parts), ld, float(mv), force if ld == "force" else None, tr))
-    g = check_positive("scenario.g", s.get("g", STANDARD_GRAVITY), unit="m/s^2")
-    heaviest = max(max(masses) * g, float(np.linalg.norm(force)) if force is not None else 0.0)
-    check_static_sag(frame_model.frame, heaviest, field="scenario.mass" if force is None else "scenario.force")
+    return runs
+
+
+def _scenario_settings(s, frame):
+    """The integrator and output settings of a scenario, with its output nodes checked.
+
+    Parameters
+    ----------
+    s : dict
+        The ``[scenario]`` table.
+    frame : Frame
+        The scenario's frame (the output nodes must be among its labels).
+
+    Returns
+    -------
+    dict
+        method, beta, gamma, g, initial, solver as given, and ``nodes`` (tuple of str).
+    """
     settings = {k: s[k] for k in ("method", "beta", "gamma", "g", "initial", "solver") if k in s}
     nodes = s.get("nodes", [])
     if not isinstance(nodes, list) or not all(isinstance(n, str) for n in nodes):
@@ -845,9 +993,8 @@ def parse_scenario(data, source="<dict>", base=None) -> Scenario:
                           expected='["label", ...]')
     settings["nodes"] = tuple(nodes)
     for lab in settings["nodes"]:
-        frame_model.frame.node_index(lab)
-    return Scenario(name=name, description=s.get("description", ""), source=source, frame_model=frame_model,
-                    runs=tuple(runs), dt=dt, t_end=t_end, damping=damping, settings=settings)
+        frame.node_index(lab)
+    return settings
 
 
 def run_scenario(scenario, *, progress=None, dt=None, t_end=None, only=None):
