@@ -322,11 +322,51 @@ def run_study(path_or_name, *, t_end=None, progress=None, workers=None, keep_run
     fems = {}
 
     def fem_of(frame):
+        # keyed by id: the frame is kept alive in the value so the id is not reused
         if id(frame) not in fems:
             fems[id(frame)] = (frame, assemble(frame))
         return fems[id(frame)][1]
 
-    # jobs: the specs themselves, then one rigid reference per distinct crane/drive/start
+    jobs, spec_job, rigid_job = _plan_jobs(specs, fem_of, workers)
+    show = _progress_fn(progress, len(jobs))
+    if workers and workers > 1:
+        results = _run_jobs_parallel(jobs, workers, show, study.name)
+    else:
+        labels = [specs[spec_job.index(i)].label if i in spec_job else "rigid reference" for i in range(len(jobs))]
+        results = _run_jobs_serial(jobs, labels, show, study.name)
+
+    rows, runs, rigid_runs = [], {}, {}
+    for n, s in enumerate(specs):
+        run, secs, note = results[spec_job[n]]
+        ref, _, ref_note = results[rigid_job[n]]
+        rows.append(_study_row(study, n, s, run, ref, fem_of(s.frame), secs, note, ref_note))
+        if keep_runs:
+            runs[s.label] = run
+            rigid_runs[s.label] = ref
+    return StudyTable(rows, study=study, runs=runs, rigid_runs=rigid_runs)
+
+
+def _plan_jobs(specs, fem_of, workers):
+    """The jobs of a study: the specs themselves, then one rigid reference per distinct
+    crane / drive / start that no rigid spec already covers.
+
+    Parameters
+    ----------
+    specs : list of CraneRunSpec
+        The study's runs.
+    fem_of : callable
+        ``frame -> FEModel``, assembled once per frame.
+    workers : int or None
+        As in :func:`run_study`: with more than one, jobs carry the frame (each process
+        assembles its own) instead of the assembled model.
+
+    Returns
+    -------
+    jobs : list of tuple
+        ``(frame_or_fem, crane, kwargs)`` for :func:`_execute`.
+    spec_job, rigid_job : list of int
+        Index into ``jobs`` of each spec's run and of its rigid reference.
+    """
     jobs, spec_job, rigid_job = [], [], []
     keys = {}
     for s in specs:
@@ -346,59 +386,116 @@ def run_study(path_or_name, *, t_end=None, progress=None, workers=None, keep_run
             jobs.append((frame_arg, s.crane, kw))
             keys[key] = len(jobs) - 1
         rigid_job.append(keys[key])
+    return jobs, spec_job, rigid_job
 
-    total = len(jobs)
-    results = [None] * total
+
+def _run_jobs_parallel(jobs, workers, show, study_name):
+    """Run the jobs on ``workers`` spawned processes, in whatever order they finish.
+
+    Parameters
+    ----------
+    jobs : list of tuple
+        From :func:`_plan_jobs`.
+    workers : int
+        Number of processes.
+    show : callable
+        ``show(done, row)`` after each finished job (see :func:`_progress_fn`).
+    study_name : str
+        For the progress rows.
+
+    Returns
+    -------
+    list of tuple
+        ``(run, seconds, note)`` of each job, in the order of ``jobs``.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    results = [None] * len(jobs)
     done = 0
-    show = _progress_fn(progress, total)
-    if workers and workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as pool:
+        futs = {pool.submit(_execute, j): i for i, j in enumerate(jobs)}
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(_execute, j): i for i, j in enumerate(jobs)}
-            from concurrent.futures import as_completed
-
-            for f in as_completed(futs):
-                i = futs[f]
-                results[i] = f.result()
-                done += 1
-                show(done, {"study": study.name, "label": f"job {i}", "seconds": results[i][1]})
-    else:
-        for i, j in enumerate(jobs):
-            results[i] = _execute(j)
+        for f in as_completed(futs):
+            i = futs[f]
+            results[i] = f.result()
             done += 1
-            lab = specs[spec_job.index(i)].label if i in spec_job else "rigid reference"
-            show(done, {"study": study.name, "label": lab, "seconds": results[i][1]})
+            show(done, {"study": study_name, "label": f"job {i}", "seconds": results[i][1]})
+    return results
 
-    rows, runs, rigid_runs = [], {}, {}
-    for n, s in enumerate(specs):
-        run, secs, note = results[spec_job[n]]
-        ref, _, ref_note = results[rigid_job[n]]
-        row = {"study": study.name, "case": study.case, "label": s.label, "parameter": study.parameter,
-               "value": study.values[n][1]}
-        row.update(crane_summary(run, rigid=ref, frame=fem_of(s.frame)))
-        for ang in ("theta", "phi"):
-            # a swing at round-off level (phi under an x-drive on the symmetric frame) has
-            # no meaningful dominant frequency
-            if row.get(f"max_abs_{ang}_deg", 0.0) < _NOISE_DEG and f"f_{ang}_hz" in row:
-                row[f"f_{ang}_hz"] = None
-        ref_sum = crane_summary(ref)
-        for ang in ("theta", "phi"):
-            ok = ref_sum.get(f"max_abs_{ang}_deg", 0.0) >= _NOISE_DEG
-            row[f"f_{ang}_rigid_hz"] = ref_sum.get(f"f_{ang}_hz") if ok else None
-        for d in ("ux", "uy", "uz"):
-            if f"max_abs_static_cp_{d}_m" in row:
-                row[f"static_max_cp_{d}_m"] = row.pop(f"max_abs_static_cp_{d}_m")
-                daf_d = row.get(f"daf_cp_{d}")
-                row[f"daf_thesis_cp_{d}"] = math.inf if daf_d is None else daf_d
-        row["seconds"] = secs
-        row["note"] = "; ".join(x for x in (note, ("rigid reference: " + ref_note) if ref_note else "") if x)
-        rows.append(row)
-        if keep_runs:
-            runs[s.label] = run
-            rigid_runs[s.label] = ref
-    return StudyTable(rows, study=study, runs=runs, rigid_runs=rigid_runs)
+
+def _run_jobs_serial(jobs, labels, show, study_name):
+    """Run the jobs one after the other in this process.
+
+    Parameters
+    ----------
+    jobs : list of tuple
+        From :func:`_plan_jobs`.
+    labels : list of str
+        Progress label of each job.
+    show : callable
+        ``show(done, row)`` after each finished job (see :func:`_progress_fn`).
+    study_name : str
+        For the progress rows.
+
+    Returns
+    -------
+    list of tuple
+        ``(run, seconds, note)`` of each job, in the order of ``jobs``.
+    """
+    results = [None] * len(jobs)
+    for i, j in enumerate(jobs):
+        results[i] = _execute(j)
+        show(i + 1, {"study": study_name, "label": labels[i], "seconds": results[i][1]})
+    return results
+
+
+def _study_row(study, n, spec, run, ref, fem, secs, note, ref_note):
+    """The table row of one run: its summary against its rigid reference.
+
+    Parameters
+    ----------
+    study : Study
+        The study (name, case, swept parameter and values).
+    n : int
+        Index of the run in ``study.specs``.
+    spec : CraneRunSpec
+        The run's spec (its label).
+    run, ref : SimulationResult
+        The run and its rigid reference.
+    fem : FEModel
+        The assembled frame of the run (for the static reference along the path).
+    secs : float
+        Wall time of the run [s].
+    note, ref_note : str
+        Remarks on the run and on its reference (e.g. truncated), possibly empty.
+
+    Returns
+    -------
+    dict
+        The columns described in the module docstring.
+    """
+    row = {"study": study.name, "case": study.case, "label": spec.label, "parameter": study.parameter,
+           "value": study.values[n][1]}
+    row.update(crane_summary(run, rigid=ref, frame=fem))
+    for ang in ("theta", "phi"):
+        # a swing at round-off level (phi under an x-drive on the symmetric frame) has
+        # no meaningful dominant frequency
+        if row.get(f"max_abs_{ang}_deg", 0.0) < _NOISE_DEG and f"f_{ang}_hz" in row:
+            row[f"f_{ang}_hz"] = None
+    ref_sum = crane_summary(ref)
+    for ang in ("theta", "phi"):
+        ok = ref_sum.get(f"max_abs_{ang}_deg", 0.0) >= _NOISE_DEG
+        row[f"f_{ang}_rigid_hz"] = ref_sum.get(f"f_{ang}_hz") if ok else None
+    for d in ("ux", "uy", "uz"):
+        if f"max_abs_static_cp_{d}_m" in row:
+            row[f"static_max_cp_{d}_m"] = row.pop(f"max_abs_static_cp_{d}_m")
+            daf_d = row.get(f"daf_cp_{d}")
+            row[f"daf_thesis_cp_{d}"] = math.inf if daf_d is None else daf_d
+    row["seconds"] = secs
+    row["note"] = "; ".join(x for x in (note, ("rigid reference: " + ref_note) if ref_note else "") if x)
+    return row
 
 
 # ----------------------------------------------------------------------------------------
