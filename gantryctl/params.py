@@ -149,6 +149,207 @@ def _ro(a, dtype=float):
     return arr
 
 
+def _frame_nodes(nodes, node_labels):
+    """Node coordinates and labels of a :class:`Frame`, checked.
+
+    Parameters
+    ----------
+    nodes : array_like, shape (nn, 3)
+        Node coordinates [m].
+    node_labels : sequence or None
+        One label per node; empty or None: ``"0"``, ``"1"``, ...
+
+    Returns
+    -------
+    nodes : ndarray, shape (nn, 3)
+        Read-only copy [m].
+    labels : tuple of str
+    """
+    nodes = _ro(nodes)
+    if nodes.ndim != 2 or nodes.shape[1] != 3 or nodes.shape[0] < 2:
+        raise GantryError("nodes must be an (n, 3) array with n >= 2", field="nodes",
+                          value=nodes.shape, expected="(n, 3)")
+    if not np.all(np.isfinite(nodes)):
+        raise GantryError("node coordinates must be finite", field="nodes", value="non-finite")
+    nn = nodes.shape[0]
+    labels = tuple(str(x) for x in (node_labels or range(nn)))
+    if len(labels) != nn:
+        raise GantryError("one label per node", field="node_labels", value=len(labels), expected=str(nn))
+    return nodes, labels
+
+
+def _frame_elements(elements, nn):
+    """Element connectivity of a :class:`Frame`, checked against the node count.
+
+    Parameters
+    ----------
+    elements : array_like of int, shape (ne, 2)
+        Node indices i, j of each element.
+    nn : int
+        Number of nodes.
+
+    Returns
+    -------
+    ndarray of int, shape (ne, 2)
+        Read-only copy.
+    """
+    el = _ro(elements, dtype=int)
+    if el.ndim != 2 or el.shape[1] != 2 or el.shape[0] < 1:
+        raise GantryError("elements must be an (m, 2) array of node indices", field="elements",
+                          value=el.shape, expected="(m, 2), m >= 1")
+    if el.min() < 0 or el.max() >= nn:
+        bad = int(np.argwhere((el < 0) | (el >= nn))[0, 0])
+        raise GantryError("element references an unknown node", field=f"elements[{bad}]",
+                          value=el[bad].tolist(), expected=f"node indices 0..{nn - 1}")
+    return el
+
+
+def _element_lengths(nodes, labels, el):
+    """Element lengths [m], refusing coincident nodes and zero-length elements.
+
+    Parameters
+    ----------
+    nodes : ndarray, shape (nn, 3)
+        Node coordinates [m].
+    labels : tuple of str
+        Node labels (for the message).
+    el : ndarray of int, shape (ne, 2)
+        Element connectivity.
+
+    Returns
+    -------
+    ndarray, shape (ne,)
+        Lengths [m].
+    """
+    # both tolerances are relative to the model size (1e-9 of its largest extent)
+    scale = max(float(np.ptp(nodes, axis=0).max()), 1e-300)
+    order = np.lexsort(nodes.T[::-1])
+    srt = nodes[order]
+    gap = np.linalg.norm(np.diff(srt, axis=0), axis=1)
+    if np.any(gap <= 1e-9 * scale):
+        k = int(np.argmax(gap <= 1e-9 * scale))
+        a, b = labels[order[k]], labels[order[k + 1]]
+        raise GantryError(f"nodes {a} and {b} coincide", field=f"nodes.{b}",
+                          value=srt[k + 1].tolist(), expected="distinct node positions")
+    lengths = np.linalg.norm(nodes[el[:, 1]] - nodes[el[:, 0]], axis=1)
+    if np.any(lengths <= 1e-9 * scale):
+        k = int(np.argmin(lengths))
+        raise GantryError("element has zero length", field=f"elements[{k}]",
+                          value=float(lengths[k]), expected="> 0 m")
+    return lengths
+
+
+def _element_axes(vecxz, nodes, el, lengths):
+    """Orientation vectors and unit axes of the elements, refusing a vector along an axis.
+
+    Parameters
+    ----------
+    vecxz : array_like, shape (ne, 3)
+        Orientation vector of each element (local x-z plane).
+    nodes : ndarray, shape (nn, 3)
+        Node coordinates [m].
+    el : ndarray of int, shape (ne, 2)
+        Element connectivity.
+    lengths : ndarray, shape (ne,)
+        Element lengths [m].
+
+    Returns
+    -------
+    vz : ndarray, shape (ne, 3)
+        Read-only copy of ``vecxz``.
+    ex : ndarray, shape (ne, 3)
+        Unit vector from node i to node j of each element.
+    """
+    ne = el.shape[0]
+    vz = _ro(vecxz)
+    if vz.shape != (ne, 3):
+        raise GantryError("one orientation vector per element", field="vecxz", value=vz.shape,
+                          expected=f"({ne}, 3)")
+    ex = (nodes[el[:, 1]] - nodes[el[:, 0]]) / lengths[:, None]
+    cr = np.linalg.norm(np.cross(vz, ex), axis=1)
+    nv = np.linalg.norm(vz, axis=1)
+    if np.any(cr <= 1e-8 * np.maximum(nv, 1e-300)):
+        k = int(np.argmax(cr <= 1e-8 * np.maximum(nv, 1e-300)))
+        raise GantryError("orientation vector is parallel to the element axis (or zero)",
+                          field=f"elements[{k}].vecxz", value=vz[k].tolist(),
+                          expected=f"a vector not parallel to {ex[k].round(6).tolist()}")
+    return vz, ex
+
+
+def _frame_nodal_arrays(restraints, point_masses, nodal_loads, nn):
+    """Supports, point masses and nodal loads of a :class:`Frame`, checked.
+
+    Parameters
+    ----------
+    restraints : array_like of bool, shape (nn, 6)
+        True where a DOF is held; at least one must be.
+    point_masses : array_like, shape (nn,)
+        Lumped masses [kg], finite and >= 0.
+    nodal_loads : array_like, shape (nn, 6)
+        Static loads [N, N m], finite.
+    nn : int
+        Number of nodes.
+
+    Returns
+    -------
+    rs, pm, nl : ndarray
+        Read-only copies.
+    """
+    rs = _ro(restraints, dtype=bool)
+    if rs.shape != (nn, 6):
+        raise GantryError("restraints must be (n_nodes, 6)", field="restraints", value=rs.shape,
+                          expected=f"({nn}, 6)")
+    if not rs.any():
+        raise GantryError("the frame has no supports", field="supports", value="none",
+                          expected="at least one restrained node (fixed, pinned, or a DOF mask)")
+    pm = _ro(point_masses)
+    if pm.shape != (nn,) or np.any(pm < 0) or not np.all(np.isfinite(pm)):
+        raise GantryError("point masses must be finite and >= 0, one per node", field="point_masses",
+                          value=pm.shape, expected=f"({nn},), >= 0 kg")
+    nl = _ro(nodal_loads)
+    if nl.shape != (nn, 6) or not np.all(np.isfinite(nl)):
+        raise GantryError("nodal loads must be finite, (n_nodes, 6)", field="nodal_loads",
+                          value=nl.shape, expected=f"({nn}, 6)")
+    return rs, pm, nl
+
+
+def _frame_top_beam(top_beam, el, ex):
+    """The top-beam element list of a :class:`Frame`: valid indices, chained and straight.
+
+    Parameters
+    ----------
+    top_beam : array_like of int
+        Elements of the top beam, in order.
+    el : ndarray of int, shape (ne, 2)
+        Element connectivity.
+    ex : ndarray, shape (ne, 3)
+        Unit axis of each element.
+
+    Returns
+    -------
+    ndarray of int
+        Read-only copy.
+    """
+    ne = el.shape[0]
+    tb = _ro(top_beam, dtype=int)
+    if tb.ndim != 1 or tb.size < 1 or tb.min() < 0 or tb.max() >= ne:
+        raise GantryError("top beam must list element indices", field="top_beam",
+                          value=tb.tolist(), expected=f"indices 0..{ne - 1}")
+    # chained, along +x, straight, horizontal
+    for a, b in zip(tb[:-1], tb[1:]):
+        if el[a, 1] != el[b, 0]:
+            raise GantryError("top-beam elements must be chained node j -> node i in order",
+                              field="top_beam", value=[int(a), int(b)],
+                              expected="consecutive elements sharing a node")
+    # straight: every top-beam element along the first one's axis (the thesis
+    # frame has it along +x; moving loads check that where they need it)
+    if np.any(np.abs(ex[tb] - ex[tb[0]]) > 1e-9):
+        k = int(tb[np.argmax(np.abs(ex[tb] - ex[tb[0]]).max(axis=1))])
+        raise GantryError("top-beam elements must lie on one straight line", field=f"elements[{k}]",
+                          value=ex[k].round(6).tolist(), expected=f"direction {ex[tb[0]].round(6).tolist()}")
+    return tb
+
+
 @dataclass(frozen=True, eq=False)
 class Frame:
     """A 3D space frame of 12-DOF beam elements with its top beam identified.
@@ -196,86 +397,18 @@ class Frame:
     element_groups: tuple = field(default=())
 
     def __post_init__(self):
-        nodes = _ro(self.nodes)
-        if nodes.ndim != 2 or nodes.shape[1] != 3 or nodes.shape[0] < 2:
-            raise GantryError("nodes must be an (n, 3) array with n >= 2", field="nodes",
-                              value=nodes.shape, expected="(n, 3)")
-        if not np.all(np.isfinite(nodes)):
-            raise GantryError("node coordinates must be finite", field="nodes", value="non-finite")
+        # the steps run in this order so the first error found is the one reported
+        nodes, labels = _frame_nodes(self.nodes, self.node_labels)
         nn = nodes.shape[0]
-        labels = tuple(str(x) for x in (self.node_labels or range(nn)))
-        if len(labels) != nn:
-            raise GantryError("one label per node", field="node_labels", value=len(labels), expected=str(nn))
-        el = _ro(self.elements, dtype=int)
-        if el.ndim != 2 or el.shape[1] != 2 or el.shape[0] < 1:
-            raise GantryError("elements must be an (m, 2) array of node indices", field="elements",
-                              value=el.shape, expected="(m, 2), m >= 1")
+        el = _frame_elements(self.elements, nn)
         ne = el.shape[0]
-        if el.min() < 0 or el.max() >= nn:
-            bad = int(np.argwhere((el < 0) | (el >= nn))[0, 0])
-            raise GantryError("element references an unknown node", field=f"elements[{bad}]",
-                              value=el[bad].tolist(), expected=f"node indices 0..{nn - 1}")
-        # coincident nodes (within 1e-9 of the model size)
-        scale = max(float(np.ptp(nodes, axis=0).max()), 1e-300)
-        order = np.lexsort(nodes.T[::-1])
-        srt = nodes[order]
-        gap = np.linalg.norm(np.diff(srt, axis=0), axis=1)
-        if np.any(gap <= 1e-9 * scale):
-            k = int(np.argmax(gap <= 1e-9 * scale))
-            a, b = labels[order[k]], labels[order[k + 1]]
-            raise GantryError(f"nodes {a} and {b} coincide", field=f"nodes.{b}",
-                              value=srt[k + 1].tolist(), expected="distinct node positions")
-        lengths = np.linalg.norm(nodes[el[:, 1]] - nodes[el[:, 0]], axis=1)
-        if np.any(lengths <= 1e-9 * scale):
-            k = int(np.argmin(lengths))
-            raise GantryError("element has zero length", field=f"elements[{k}]",
-                              value=float(lengths[k]), expected="> 0 m")
+        lengths = _element_lengths(nodes, labels, el)
         if len(self.materials) != ne or len(self.sections) != ne:
             raise GantryError("one material and one section per element", field="elements",
                               value=(len(self.materials), len(self.sections)), expected=str(ne))
-        vz = _ro(self.vecxz)
-        if vz.shape != (ne, 3):
-            raise GantryError("one orientation vector per element", field="vecxz", value=vz.shape,
-                              expected=f"({ne}, 3)")
-        ex = (nodes[el[:, 1]] - nodes[el[:, 0]]) / lengths[:, None]
-        cr = np.linalg.norm(np.cross(vz, ex), axis=1)
-        nv = np.linalg.norm(vz, axis=1)
-        if np.any(cr <= 1e-8 * np.maximum(nv, 1e-300)):
-            k = int(np.argmax(cr <= 1e-8 * np.maximum(nv, 1e-300)))
-            raise GantryError("orientation vector is parallel to the element axis (or zero)",
-                              field=f"elements[{k}].vecxz", value=vz[k].tolist(),
-                              expected=f"a vector not parallel to {ex[k].round(6).tolist()}")
-        rs = _ro(self.restraints, dtype=bool)
-        if rs.shape != (nn, 6):
-            raise GantryError("restraints must be (n_nodes, 6)", field="restraints", value=rs.shape,
-                              expected=f"({nn}, 6)")
-        if not rs.any():
-            raise GantryError("the frame has no supports", field="supports", value="none",
-                              expected="at least one restrained node (fixed, pinned, or a DOF mask)")
-        pm = _ro(self.point_masses)
-        if pm.shape != (nn,) or np.any(pm < 0) or not np.all(np.isfinite(pm)):
-            raise GantryError("point masses must be finite and >= 0, one per node", field="point_masses",
-                              value=pm.shape, expected=f"({nn},), >= 0 kg")
-        nl = _ro(self.nodal_loads)
-        if nl.shape != (nn, 6) or not np.all(np.isfinite(nl)):
-            raise GantryError("nodal loads must be finite, (n_nodes, 6)", field="nodal_loads",
-                              value=nl.shape, expected=f"({nn}, 6)")
-        tb = _ro(self.top_beam, dtype=int)
-        if tb.ndim != 1 or tb.size < 1 or tb.min() < 0 or tb.max() >= ne:
-            raise GantryError("top beam must list element indices", field="top_beam",
-                              value=tb.tolist(), expected=f"indices 0..{ne - 1}")
-        # chained, along +x, straight, horizontal
-        for a, b in zip(tb[:-1], tb[1:]):
-            if el[a, 1] != el[b, 0]:
-                raise GantryError("top-beam elements must be chained node j -> node i in order",
-                                  field="top_beam", value=[int(a), int(b)],
-                                  expected="consecutive elements sharing a node")
-        # straight: every top-beam element along the first one's axis (the thesis
-        # frame has it along +x; moving loads check that where they need it)
-        if np.any(np.abs(ex[tb] - ex[tb[0]]) > 1e-9):
-            k = int(tb[np.argmax(np.abs(ex[tb] - ex[tb[0]]).max(axis=1))])
-            raise GantryError("top-beam elements must lie on one straight line", field=f"elements[{k}]",
-                              value=ex[k].round(6).tolist(), expected=f"direction {ex[tb[0]].round(6).tolist()}")
+        vz, ex = _element_axes(self.vecxz, nodes, el, lengths)
+        rs, pm, nl = _frame_nodal_arrays(self.restraints, self.point_masses, self.nodal_loads, nn)
+        tb = _frame_top_beam(self.top_beam, el, ex)
         cp = int(self.cp_node)
         if not 0 <= cp < nn:
             raise GantryError("measurement node out of range", field="cp_node", value=cp, expected=f"0..{nn - 1}")
