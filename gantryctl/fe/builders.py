@@ -292,6 +292,57 @@ def gantry(name, *, span, height, material: Material, leg: Section, top: Section
         end_beam = top
     if brace is None:
         brace = leg
+    heights = _check_gantry(height, n_top, leg_base_z, leg_top_z, leg_base_x, leg_base_y, brace_heights,
+                            top_mass_per_length, plan_brace_x)
+    dx = span / int(n_top)
+    k_plan = None if plan_brace is None else _plan_brace_joint(span, dx, leg_top_z, plan_brace_x)
+    fb = FrameBuilder()
+    feet = []
+    # the runway first, so its elements are 0..n_top-1 and its node labels are stable
+    tb = fb.member((0.0, height, 0.0), (span, height, 0.0), n_top, material, top, (0.0, 0.0, 1.0), "top_beam")
+    fb.labels[fb.el[tb[0]][0]] = "top_0"
+    fb.labels[fb.el[tb[-1]][1]] = "top_L"
+    span_h = height - leg_base_y
+    for xe, out, tag in ((0.0, -1.0, "0"), (span, 1.0, "L")):
+        legs = _add_legs(fb, xe, out, tag, height=height, leg_base_x=leg_base_x, leg_base_y=leg_base_y,
+                         leg_base_z=leg_base_z, leg_top_z=leg_top_z, heights=heights, n_leg=n_leg,
+                         material=material, leg=leg, leg_vecxz=leg_vecxz)
+        feet += [fi for fi, _, _ in legs]
+        heads = [head for _, _, head in legs]
+        if leg_top_z > 0:
+            mid = (xe, height, 0.0)
+            fb.member(heads[0], mid, n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
+            fb.member(mid, heads[1], n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
+        for h in heights:
+            pts = [f + (hd - f) * ((h - leg_base_y) / span_h) for _, f, hd in legs]
+            fb.member(pts[0], pts[1], n_brace, material, brace, (1.0, 0.0, 0.0), "brace")
+        if k_plan is not None:
+            xj = k_plan * dx if out < 0 else span - k_plan * dx
+            joint = (xj, height, 0.0)
+            for head in heads:
+                fb.member(head, joint, n_plan, material, plan_brace, (0.0, 1.0, 0.0), "plan_brace")
+    cp = _centre_node(fb, tb, span)
+    fb.labels[cp] = "cp"
+    pm = _runway_masses(fb, tb, top_mass_per_length) if top_mass_per_length else None
+    return fb.build(name, {f: supports for f in feet}, tb, cp, point_masses=pm)
+
+
+def _check_gantry(height, n_top, leg_base_z, leg_top_z, leg_base_x, leg_base_y, brace_heights,
+                  top_mass_per_length, plan_brace_x):
+    """Check the dimensions and mesh of a :func:`gantry`; the brace heights in order.
+
+    Parameters
+    ----------
+    height, n_top, leg_base_z, leg_top_z, leg_base_x, leg_base_y
+        As in :func:`gantry` [m].
+    brace_heights, top_mass_per_length, plan_brace_x
+        As in :func:`gantry` ([m], [kg/m], [m]).
+
+    Returns
+    -------
+    list of float
+        ``brace_heights`` sorted upwards [m].
+    """
     if int(n_top) != n_top or n_top < 2 or int(n_top) % 2:
         raise GantryError("the top beam needs an even element count so c_p is a node", field="n_top",
                           value=n_top, expected="an even integer >= 2")
@@ -310,67 +361,102 @@ def gantry(name, *, span, height, material: Material, leg: Section, top: Section
         if not leg_base_y < h < height:
             raise GantryError("brace height must lie between the feet and the heads",
                               field="brace_heights", value=h, expected=f"{leg_base_y} < h < {height} m")
-    dx = span / int(n_top)
-    k_plan = None
-    if plan_brace is not None:
-        if leg_top_z == 0:
-            raise GantryError("plan braces need leg heads off the top beam (an A-frame apex is on it)",
-                              field="leg_top_z", value=leg_top_z, expected="> 0 m with plan_brace")
-        k = plan_brace_x / dx
-        if not (0 < plan_brace_x < 0.5 * span) or abs(k - round(k)) > 1e-9 * max(k, 1.0):
-            raise GantryError("plan braces must meet the top beam at one of its nodes, between an end and c_p",
-                              field="plan_brace_x", value=plan_brace_x,
-                              expected=f"a multiple of span/n_top = {dx:g} m in (0, {0.5 * span:g}) m")
-        k_plan = int(round(k))
-    fb = FrameBuilder()
-    feet = []
-    # the runway first, so its elements are 0..n_top-1 and its node labels are stable
-    tb = fb.member((0.0, height, 0.0), (span, height, 0.0), n_top, material, top, (0.0, 0.0, 1.0), "top_beam")
-    fb.labels[fb.el[tb[0]][0]] = "top_0"
-    fb.labels[fb.el[tb[-1]][1]] = "top_L"
+    return heights
+
+
+def _plan_brace_joint(span, dx, leg_top_z, plan_brace_x):
+    """Index of the top-beam node, counted from an end, where the plan braces meet it.
+
+    Parameters
+    ----------
+    span : float
+        Top-beam length [m].
+    dx : float
+        Top-beam element length [m].
+    leg_top_z, plan_brace_x : float
+        As in :func:`gantry` [m].
+
+    Returns
+    -------
+    int
+    """
+    if leg_top_z == 0:
+        raise GantryError("plan braces need leg heads off the top beam (an A-frame apex is on it)",
+                          field="leg_top_z", value=leg_top_z, expected="> 0 m with plan_brace")
+    k = plan_brace_x / dx
+    if not (0 < plan_brace_x < 0.5 * span) or abs(k - round(k)) > 1e-9 * max(k, 1.0):
+        raise GantryError("plan braces must meet the top beam at one of its nodes, between an end and c_p",
+                          field="plan_brace_x", value=plan_brace_x,
+                          expected=f"a multiple of span/n_top = {dx:g} m in (0, {0.5 * span:g}) m")
+    return int(round(k))
+
+
+def _add_legs(fb, xe, out, tag, *, height, leg_base_x, leg_base_y, leg_base_z, leg_top_z, heights, n_leg,
+              material, leg, leg_vecxz):
+    """Add the two legs of the end frame at ``x = xe`` of a :func:`gantry` and label their ends.
+
+    Parameters
+    ----------
+    fb : FrameBuilder
+        The frame being built.
+    xe : float
+        x of the end frame's heads [m].
+    out : float
+        -1 or +1: the direction along x in which the feet splay outward.
+    tag : str
+        End name in the node labels (``"0"`` or ``"L"``).
+    height, leg_base_x, leg_base_y, leg_base_z, leg_top_z, n_leg, material, leg, leg_vecxz
+        As in :func:`gantry`.
+    heights : list of float
+        Brace heights [m], sorted; each leg is split there so the braces end on leg nodes.
+
+    Returns
+    -------
+    list of (int, ndarray, ndarray)
+        Foot node index, foot and head positions [m] of the ``m`` (z < 0) and ``p`` legs.
+    """
     span_h = height - leg_base_y
-    for xe, out, tag in ((0.0, -1.0, "0"), (span, 1.0, "L")):
-        heads = []
-        legs = []
-        for side, st in ((-1.0, "m"), (1.0, "p")):
-            foot = np.array((xe + out * 0.5 * leg_base_x, leg_base_y, side * 0.5 * leg_base_z))
-            head = np.array((xe, height, side * 0.5 * leg_top_z))
-            legs.append((foot, head))
-            # split the leg at the brace joints so the braces end on leg nodes
-            fr_pts = [0.0] + [(h - leg_base_y) / span_h for h in heights] + [1.0]
-            for a, b in zip(fr_pts[:-1], fr_pts[1:]):
-                n = max(1, int(round(n_leg * (b - a))))
-                fb.member(foot + (head - foot) * a, foot + (head - foot) * b, n, material, leg, leg_vecxz, "leg")
-            fi = fb.node(foot)
-            feet.append(fi)
-            fb.labels[fi] = f"foot_{tag}_{st}"
-            hi = fb.node(head)
-            if leg_top_z > 0:
-                fb.labels[hi] = f"head_{tag}_{st}"
-            heads.append(head)
+    legs = []
+    for side, st in ((-1.0, "m"), (1.0, "p")):
+        foot = np.array((xe + out * 0.5 * leg_base_x, leg_base_y, side * 0.5 * leg_base_z))
+        head = np.array((xe, height, side * 0.5 * leg_top_z))
+        fr_pts = [0.0] + [(h - leg_base_y) / span_h for h in heights] + [1.0]
+        for a, b in zip(fr_pts[:-1], fr_pts[1:]):
+            n = max(1, int(round(n_leg * (b - a))))
+            fb.member(foot + (head - foot) * a, foot + (head - foot) * b, n, material, leg, leg_vecxz, "leg")
+        fi = fb.node(foot)
+        fb.labels[fi] = f"foot_{tag}_{st}"
+        hi = fb.node(head)
         if leg_top_z > 0:
-            mid = (xe, height, 0.0)
-            fb.member(heads[0], mid, n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
-            fb.member(mid, heads[1], n_end, material, end_beam, (1.0, 0.0, 0.0), "end_beam")
-        for h in heights:
-            pts = [f + (hd - f) * ((h - leg_base_y) / span_h) for f, hd in legs]
-            fb.member(pts[0], pts[1], n_brace, material, brace, (1.0, 0.0, 0.0), "brace")
-        if k_plan is not None:
-            xj = k_plan * dx if out < 0 else span - k_plan * dx
-            joint = (xj, height, 0.0)
-            for head in heads:
-                fb.member(head, joint, n_plan, material, plan_brace, (0.0, 1.0, 0.0), "plan_brace")
-    cp = _centre_node(fb, tb, span)
-    fb.labels[cp] = "cp"
-    pm = None
-    if top_mass_per_length:
-        pm = np.zeros(len(fb.xyz))
-        for e in tb:
-            i, j = fb.el[e]
-            le = np.linalg.norm(fb.xyz[j] - fb.xyz[i])
-            pm[i] += 0.5 * top_mass_per_length * le
-            pm[j] += 0.5 * top_mass_per_length * le
-    return fb.build(name, {f: supports for f in feet}, tb, cp, point_masses=pm)
+            fb.labels[hi] = f"head_{tag}_{st}"
+        legs.append((fi, foot, head))
+    return legs
+
+
+def _runway_masses(fb, tb, top_mass_per_length):
+    """Non-structural top-beam mass lumped half to each end node of its elements.
+
+    Parameters
+    ----------
+    fb : FrameBuilder
+        The frame being built.
+    tb : list of int
+        Top-beam elements.
+    top_mass_per_length : float
+        Mass per length [kg/m].
+
+    Returns
+    -------
+    ndarray
+        Point mass at every node of ``fb`` [kg].
+    """
+    pm = np.zeros(len(fb.xyz))
+    for e in tb:
+        i, j = fb.el[e]
+        le = np.linalg.norm(fb.xyz[j] - fb.xyz[i])
+        pm[i] += 0.5 * top_mass_per_length * le
+        pm[j] += 0.5 * top_mass_per_length * le
+    return pm
 
 
 def _path(fb, ia, ib):
