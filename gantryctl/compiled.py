@@ -14,6 +14,18 @@ into a private temporary folder (never the working directory), runs gcc there an
 moves the library into the cache atomically, so concurrent processes can share one
 cache.
 
+A large Function missing from the cache (at least :data:`TIER_MIN_INSTRUCTIONS`
+instructions) is compiled in two tiers. This process compiles it at ``-O0`` (about 4x
+less compiler time: 1.5 s against 8.7 s for the largest pass of the demo) and uses that
+library; the library at the requested level (``-O1``) is then compiled by a detached,
+niced compiler process that outlives this one and moves its result into the cache
+atomically. The next process that finds it uses it; until then the ``-O0`` library is
+used (no compiler call either way). Both libraries give the same numbers: the
+optimisation level does not change floating-point results (no ``-ffast-math``; the
+coupling passes are compiled with ``-ffp-contract=off``), only speed (a warm demo on
+``-O0`` libraries costs ~2 % more CPU; a long full-FE run up to 2x). ``GANTRYCTL_NO_TIER``
+turns this off.
+
 Compilation runs on a small thread pool (one worker per available core):
 :func:`native_vector` returns at once and the library is waited for at the first call,
 so the several libraries one simulator needs compile side by side. Without a working
@@ -29,8 +41,11 @@ Environment
 ``GANTRYCTL_NO_COMPILE``
     Non-empty: never compile; use CasADi's interpreter.
 ``GANTRYCTL_COMPILE_LOG``
-    Path of a file that gets one line per compiler run (name, seconds): lets a test
-    or a user check that a warm run compiled nothing.
+    Path of a file that gets one line per compiler run of this process (name, seconds):
+    lets a test or a user check that a warm run compiled nothing. The detached ``-O1``
+    compilers do not write to it.
+``GANTRYCTL_NO_TIER``
+    Non-empty: compile every library at its own flags at once (no ``-O0`` first tier).
 """
 
 from __future__ import annotations
@@ -53,7 +68,15 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library",
-           "compile_count", "run_compiler"]
+           "compile_count", "run_compiler", "TIER_MIN_INSTRUCTIONS"]
+
+#: Functions with at least this many instructions are compiled at ``-O0`` first (see the
+#: module docstring); below it gcc takes well under a second at ``-O1`` (the demo's
+#: smallest coupling pass, 7.5k instructions: 0.9 s at -O1, 0.4 s at -O0).
+TIER_MIN_INSTRUCTIONS = 5000
+
+#: A detached ``-O1`` compile younger than this [s] is taken to be still running.
+_UPGRADE_STALE_S = 1800.0
 
 _LOCK = threading.RLock()
 _LOADED = {}  # library path -> loaded casadi external
@@ -233,12 +256,98 @@ class _FileLock:
         return False
 
 
-def _compile(cc, src, lib, tmp, flags, name):
+def _quick_flags(fun, flags):
+    """The first-tier flags for ``fun`` (``flags`` at ``-O0``), or None when it is not tiered."""
+    if os.environ.get("GANTRYCTL_NO_TIER"):
+        return None
+    if not any(f in ("-O1", "-O2", "-O3", "-Os") for f in flags):
+        return None
+    try:
+        if fun.n_instructions() < TIER_MIN_INSTRUCTIONS:
+            return None
+    except Exception:  # pragma: no cover - not an SX Function
+        return None
+    return tuple("-O0" if f in ("-O1", "-O2", "-O3", "-Os") else f for f in flags)
+
+
+def _upgrade_running(lib):
+    """True while a detached compile of ``lib`` is under way (its marker is recent)."""
+    try:
+        return time.time() - Path(str(lib) + ".upgrading").stat().st_mtime < _UPGRADE_STALE_S
+    except OSError:
+        return False
+
+
+def _upgrade(cc, src, lib, tmp, flags):
+    """Compile ``src`` with ``flags`` into ``lib`` in a detached, niced process (no wait).
+
+    The process runs in its own session (a command's end or its process group's signals
+    do not stop it), writes into ``tmp`` and moves the library into the cache with one
+    rename; a marker file beside ``lib`` tells other processes it is under way. ``tmp``
+    is removed at the end. Returns False (and removes ``tmp``) when it cannot start.
+    """
+    mark = Path(str(lib) + ".upgrading")
+    try:
+        fd = os.open(mark, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        if _upgrade_running(lib):
+            shutil.rmtree(tmp, ignore_errors=True)
+            return True
+        try:  # a stale marker (a killed compile): take it over
+            os.utime(mark)
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return False
+    else:
+        os.close(fd)
+    out = Path(tmp, lib.name)
+    script = ('"$@" >/dev/null 2>&1 && mv -f "$OUT" "$LIB"; rm -rf "$TMP"; rm -f "$MARK"')
+    nice = shutil.which("nice")
+    sh = shutil.which("sh") or "/bin/sh"
+    argv = [sh, "-c", script, "sh"] + ([nice, "-n", "19"] if nice else []) + \
+        [cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"]
+    env = dict(os.environ, OUT=str(out), LIB=str(lib), TMP=str(tmp), MARK=str(mark))
+    try:
+        # posix_spawn: no pipe a fork in another thread could hold; a new session
+        pid = os.posix_spawn(sh, argv, env, setsid=True,
+                             file_actions=[(os.POSIX_SPAWN_OPEN, 0, os.devnull, os.O_RDONLY, 0),
+                                           (os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0),
+                                           (os.POSIX_SPAWN_OPEN, 2, os.devnull, os.O_WRONLY, 0)])
+    except (OSError, AttributeError, TypeError):  # pragma: no cover - no posix_spawn
+        mark.unlink(missing_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        return False
+    _DETACHED.append(pid)
+    _reap()
+    return True
+
+
+_DETACHED = []  # pids of detached compilers, reaped when they are done
+
+
+def _reap():
+    for pid in list(_DETACHED):
+        try:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            done = pid
+        if done:
+            _DETACHED.remove(pid)
+
+
+def _compile(cc, src, lib, tmp, flags, name, then=None):
     """Run the compiler on ``src`` in ``tmp`` and move the result to ``lib`` (path, or None).
 
     Under a lock file beside ``lib``: if another process made ``lib`` while this one
-    waited, its library is used and no compiler runs.
+    waited, its library is used and no compiler runs. ``then``: ``(lib, flags)`` of the
+    second tier, handed to :func:`_upgrade` with ``tmp`` (which it then removes).
     """
+    if then is not None:
+        try:
+            return _compile(cc, src, lib, tempfile.mkdtemp(prefix="gantryctl-cc-"), flags, name)
+        finally:
+            if not _upgrade(cc, src, then[0], tmp, then[1]):
+                shutil.rmtree(tmp, ignore_errors=True)
     try:
         with _FileLock(str(lib) + ".lock"):
             if lib.exists():
@@ -300,14 +409,34 @@ def library(fun: ca.Function, flags=("-O1",)):
         if lib.exists():
             done.set_result(lib)
             return done
+        quick = _quick_flags(fun, flags)
+        then = None
+        if quick is not None:  # first tier: -O0 here, the requested flags detached
+            lib0 = cache_dir() / f"{name}_{function_key(fun, quick)}.so"
+            fut = _PENDING.get(str(lib0))
+            if fut is not None:
+                return fut
+            if lib0.exists():
+                if not _upgrade_running(lib):  # the first process's upgrade did not happen
+                    tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
+                    _COUNT[0] += 1
+                    _upgrade(cc, _generate(fun, tmp), lib, tmp, flags)
+                done.set_result(lib0)
+                return done
+            then, lib, flags = (lib, flags), lib0, quick
         tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(fun)
-        src = cg.generate(tmp + os.sep)  # the prefix is a folder: nothing in the working directory
+        src = _generate(fun, tmp)
         _COUNT[0] += 1
-        fut = _pool().submit(_compile, cc, src, lib, tmp, flags, name)
+        fut = _pool().submit(_compile, cc, src, lib, tmp, flags, name, then)
         _PENDING[str(lib)] = fut
         return fut
+
+
+def _generate(fun, tmp):
+    """Write the C of ``fun`` into the folder ``tmp``; its path."""
+    cg = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
+    cg.add(fun)
+    return cg.generate(tmp + os.sep)  # the prefix is a folder: nothing in the working directory
 
 
 class NativeVectorFunction:

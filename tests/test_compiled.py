@@ -72,6 +72,7 @@ def test_second_process_compiles_nothing_and_no_file_lands_in_the_working_direct
         outs.append(p.stdout.split())
         assert sorted(os.listdir(cwd)) == [], f"run {run} left files in the working directory"
         if run == 1:
+            _wait_for_upgrades(cache / "casadi")  # a tiered library's detached -O1 compile
             first = log.read_text().splitlines()
             libs = {f: f.stat().st_mtime_ns for f in (cache / "casadi").iterdir()}
     # at least the coupling pass and the reduced plant's right-hand side
@@ -81,6 +82,70 @@ def test_second_process_compiles_nothing_and_no_file_lands_in_the_working_direct
     assert not list((cache / "casadi").glob("*.c"))
     assert outs[0] == outs[1]  # the same numbers from the cached libraries
     assert (tmp_path / "compile.log").read_text().count("compiled ") >= 2
+
+
+def _wait_for_upgrades(folder, timeout=120.0):
+    """Wait until no detached second-tier compile is under way in ``folder``."""
+    import time
+
+    t0 = time.monotonic()
+    while list(Path(folder).glob("*.upgrading")):
+        assert time.monotonic() - t0 < timeout, "a detached compile did not finish"
+        time.sleep(0.1)
+
+
+def _big_fun(c=1.0, n=None):
+    """A straight-line Function above the tiering threshold."""
+    x = ca.SX.sym("x", 4)
+    y, outs = x, []
+    for i in range(n or compiled.TIER_MIN_INSTRUCTIONS // 4 + 50):
+        y = ca.vertcat(ca.sin(y[1] * c + y[0]), y[2] * y[3] + 0.5, ca.sqrt(y[0] ** 2 + 1.0), y[1] - y[2] / 3.0)
+        if i % 97 == 0:
+            outs.append(y)
+    return ca.Function("gantry_big", [x], [ca.vertcat(*outs)])
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_a_large_function_is_used_at_O0_first_and_at_its_own_flags_once_compiled(tmp_path, monkeypatch):
+    """First tier -O0 at once, -O1 by a detached process; the same numbers from both; the
+    next lookup uses the -O1 library with no C generated and no compiler run."""
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    monkeypatch.delenv("GANTRYCTL_NO_TIER", raising=False)
+    monkeypatch.chdir(tmp_path)
+    f = _big_fun()
+    assert f.n_instructions() >= compiled.TIER_MIN_INSTRUCTIONS
+    v = np.array([0.3, -0.2, 0.7, 1.1])
+    lib0 = compiled.library(f).result()
+    assert lib0.name == f"gantry_big_{compiled.function_key(f, ('-O0',))}.so"
+    _wait_for_upgrades(compiled.cache_dir())
+    lib1 = compiled.cache_dir() / f"gantry_big_{compiled.function_key(f, ('-O1',))}.so"
+    assert lib1.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["casadi"]  # nothing in the working directory
+    assert not [p for p in compiled.cache_dir().iterdir() if p.suffix not in (".so", ".lock")]
+    outs = [np.asarray(ca.external("gantry_big", str(lib))(v)).ravel() for lib in (lib0, lib1)]
+    assert np.array_equal(outs[0], outs[1])  # bit for bit: the level changes speed only
+    np.testing.assert_allclose(outs[0], np.asarray(f(v)).ravel(), rtol=1e-14)
+    compiled._PENDING.clear()  # as in a new process
+
+    def forbidden(*a, **k):
+        raise AssertionError("a warm lookup generated C or ran the compiler")
+
+    monkeypatch.setattr(compiled.ca, "CodeGenerator", forbidden)
+    monkeypatch.setattr(compiled.subprocess, "run", forbidden)
+    monkeypatch.setattr(compiled.os, "posix_spawn", forbidden)
+    n = compiled.compile_count()
+    assert compiled.library(_big_fun()).result() == lib1
+    assert compiled.compile_count() == n
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_no_tier_compiles_the_requested_flags_at_once(tmp_path, monkeypatch):
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    monkeypatch.setenv("GANTRYCTL_NO_TIER", "1")
+    f = _big_fun(c=2.0)
+    lib = compiled.library(f).result()
+    assert lib.name == f"gantry_big_{compiled.function_key(f, ('-O1',))}.so"
+    assert not list(compiled.cache_dir().glob("*.upgrading"))
 
 
 def _fun(c=2.0, name="f"):

@@ -15,6 +15,7 @@ import math
 import os
 import subprocess
 import sys
+import types
 from html.parser import HTMLParser
 
 import pytest
@@ -227,3 +228,70 @@ def test_report_refuses_an_unwritable_directory_before_any_work(tmp_path):
     assert rc == 2 and "--out" in err and "not a directory" in err
     rc, out, err = _run(["demo", "--out", str(f / "sub")])
     assert rc == 2 and "--out" in err
+
+
+def test_benchmark_runs_one_task_per_design_and_rows_come_back_in_benchmark_order(monkeypatch):
+    """Every plant of a design runs in one task (the fuzzy design first, flexible before
+    rigid): what a design builds once per process is built once; the rows keep the
+    benchmark's order (design by design, each one's plants in the file's order)."""
+    import gantryctl.design as design
+    from gantryctl.commands import demo as dm
+
+    calls = []
+
+    def fake_run_one(spec, plant):
+        calls.append((spec.name, plant))
+        return types.SimpleNamespace(label=f"{spec.name}/{plant}", design=spec.name, plant=plant, failed=False,
+                                     result=None, metrics=None)
+
+    monkeypatch.setattr(design, "run_one", fake_run_one)
+    tasks = []
+
+    class Jobs(dm._Jobs):
+        def task(self, fn, *args):
+            tasks.append(args[0])
+            return super().task(fn, *args)
+
+    started = dm._benchmark_start(Jobs(1, ("png",)), short=False)
+    designs = started["bench"].designs
+    assert len(tasks) == len(designs)
+    assert [{s.name for s, _ in t} for t in tasks] == [{t[0][0].name} for t in tasks]  # one design a task
+    kinds = [t[0][0].kind for t in tasks]
+    assert "fuzzy" not in kinds or kinds[0] == "fuzzy"
+    for t in tasks:
+        plants = [p for _, p in t]
+        assert plants == sorted(plants, key=lambda p: p == "rigid")
+    art = {}
+    out = dm._benchmark_collect(started, art)
+    expected = [f"{d.name}/{p}" for d in designs for p in d.scenario.plants]
+    assert list(out["runs"]) == expected
+    assert sorted(calls) == sorted((d.name, p) for d in designs for p in d.scenario.plants)
+
+
+def test_flexible_simulators_are_built_before_the_first_study(monkeypatch):
+    """The crane simulators (whose construction starts their compiles) exist before the
+    modal analysis runs, case III's full model first."""
+    from gantryctl import simulators
+    from gantryctl.commands import demo as dm
+    from gantryctl.fe import assemble as fa
+
+    order = []
+    real_fe, real_modal = simulators.FECrane.__init__, fa.modal_analysis
+
+    def fe_init(self, *a, **k):
+        order.append(("FECrane", k.get("drive") is None, k.get("flexibility")))
+        return real_fe(self, *a, **k)
+
+    def modal(*a, **k):
+        order.append(("modal",))
+        raise KeyboardInterrupt  # stop here: only the order is checked
+
+    monkeypatch.setattr(simulators.FECrane, "__init__", fe_init)
+    monkeypatch.setattr(fa, "modal_analysis", modal)
+    monkeypatch.setattr(dm, "_benchmark_start", lambda jobs, short: {"skipped": "test"})
+    args = types.SimpleNamespace(model=dm.DEFAULT_MODEL, modes=4, short=True)
+    with pytest.raises(KeyboardInterrupt):
+        dm.compute(args, dm._Progress(8, enabled=False))
+    assert order[-1] == ("modal",)
+    assert order[0] == ("FECrane", True, "full")  # case III (force drive) first
+    assert len(order) == 4

@@ -148,9 +148,15 @@ def _render(fn_name, args, kwargs, formats, dpi):
     return rp.figure_images(getattr(rp, fn_name)(*args, **kwargs), formats, dpi=dpi)
 
 
-def _bench_run(spec, plant):
-    """One design on one plant (a benchmark row), in a worker."""
-    return importlib.import_module("gantryctl.design").run_one(spec, plant)
+def _bench_run(pairs):
+    """Designs on plants (benchmark rows), one after another in one worker.
+
+    One task holds every plant of one design: what a design builds once per process
+    (the fuzzy controllers' lookup tables, ~2.8 s) is then built once, not once per
+    worker that happens to take one of its runs.
+    """
+    design = importlib.import_module("gantryctl.design")
+    return [design.run_one(spec, plant) for spec, plant in pairs]
 
 
 class _Jobs:
@@ -263,19 +269,16 @@ def compute(args, progress, jobs=None):
     """Run every stage; return the summary numbers and the result objects.
 
     The benchmark runs are started first (on ``jobs``' workers, beside the other
-    studies); each study queues its figures on ``jobs`` as soon as its results exist
+    studies), then the frame is assembled and the crane simulators of cases I and III
+    are built at once, so their compiled passes (a fresh cache: gcc) compile in the
+    background from the start, the largest first, while the modal analysis and case II
+    run. Each study queues its figures on ``jobs`` as soon as its results exist
     (rendered by :meth:`_Jobs.finish`). Returns when every number is known, with the
     benchmark's closed-loop figure queued too.
     """
     jobs = jobs if jobs is not None else _Jobs(1, ("png",))
     from .. import __version__
-    from ..cases import BangBang
-    from ..fe.assemble import assemble, modal_analysis
     from ..io import load_crane_params, load_model
-    from ..loads import ConstantVelocity
-    from ..params import Drive, Initial
-    from ..simulate import simulate_moving_load
-    from ..simulators import FECrane, RigidCrane
 
     short = bool(args.short)
     data = {"gantryctl": __version__, "model": None, "short": short}
@@ -284,111 +287,158 @@ def compute(args, progress, jobs=None):
 
     progress.stage("1/6 modal analysis")
     model = load_model(args.model)
-    fem = assemble(model.frame)
+    geo = _frame(model, art)
+    crane = load_crane_params()                      # thesis Table 5.3
+    crane6 = load_crane_params(variant="chapter6")   # chapter 6: m_p = 200 kg
+    sims = _simulators(art["fem"], crane, geo)       # starts the compiles (cache miss)
+    _modal(data, art, model, geo, args.modes)
+    jobs.figures(_figures_of("modes", art))
+    data["crane"] = {k: _r(v) for k, v in dataclasses.asdict(crane).items()}
+    data["crane_chapter6"] = {k: _r(v) for k, v in dataclasses.asdict(crane6).items()}
+
+    progress.stage("2/6 case II: moving force and moving mass")
+    _case2(data, art, crane, geo, short)
+    jobs.figures(_figures_of("case2", art))
+
+    t1 = 4.0 if short else 20.0
+    progress.stage(f"3/6 case I: 4 models, {t1:g} s each")
+    _case1(data, art, sims["case1"], geo, t1, model)
+    jobs.figures(_figures_of("case1", art))
+
+    t3 = 14.0 if short else 30.0
+    progress.stage(f"4/6 case III: bang-bang move, {t3:g} s")
+    _case3(data, art, sims["case3"], crane, geo, t3, model)
+    jobs.figures(_figures_of("case3", art))
+
+    progress.stage("5/6 linear plant along the travel")
+    _linear(data, art, art["fem"], crane6, geo["s_cp"], geo["L"], short)
+    jobs.figures(_figures_of("linear", art))
+
+    progress.stage("6/6 chapter 6 controller benchmark")
+    jobs.work_until(bench.get("futures", ()))  # render figures here while the last runs end
+    data["benchmark"] = _benchmark_collect(bench, art)
+    jobs.figures(_figures_of("benchmark", art))
+    return data, art
+
+
+#: Time step of the crane simulations of cases I and III [s].
+_DT = 0.005
+
+
+def _frame(model, art):
+    """Assemble the frame (into ``art``); its top-beam geometry."""
+    from ..fe.assemble import assemble
+
     fr = model.frame
-    L = float(fr.top_beam_length)
+    art.update(model=model, fem=assemble(fr))
     x0_beam = float(fr.top_beam_x[0])
-    s_cp = float(fr.nodes[fr.cp_node][0]) - x0_beam
-    modes = modal_analysis(fem, args.modes)
+    return {"L": float(fr.top_beam_length), "s_cp": float(fr.nodes[fr.cp_node][0]) - x0_beam}
+
+
+def _simulators(fem, crane, geo):
+    """The crane simulators of cases I and III, built before they run.
+
+    Building a flexible simulator starts the compilation of its coupling passes on
+    :mod:`gantryctl.compiled`'s threads when the cache misses them, and the first step
+    waits for them. Built here, before the modal analysis and case II, they compile
+    while those run; case III's full model first (its fused pass is the largest library
+    the demo compiles), then case I's full and frame models. A warm cache only loads.
+    """
+    from ..params import Drive
+    from ..simulators import FECrane, RigidCrane
+
+    hold = Drive("acceleration")  # a_x = 0: the trolley stays at c_p (case I)
+    full3 = FECrane(fem, crane, _DT, flexibility="full")
+    case1 = {"rigid": RigidCrane(crane, _DT, drive=hold, rigid_cable=True),
+             "cable": RigidCrane(crane, _DT, drive=hold),
+             "full": FECrane(fem, crane, _DT, drive=hold, flexibility="full"),
+             "frame": FECrane(fem, crane, _DT, drive=hold, flexibility="frame")}
+    case1 = {lab: case1[lab] for lab in ("rigid", "cable", "frame", "full")}  # the table's order
+    return {"case1": case1, "case3": {"full": full3,
+                                      "rigid": RigidCrane(crane, _DT, rigid_cable=True, length=geo["L"])}}
+
+
+def _modal(data, art, model, geo, n_modes):
+    """Modal analysis of the frame (thesis Table 5.1)."""
+    from ..fe.assemble import modal_analysis
+
+    modes = modal_analysis(art["fem"], n_modes)
     data["model"] = model.name
-    data["top_beam_length_m"] = _r(L)
-    data["cp_position_m"] = _r(s_cp)
+    data["top_beam_length_m"] = _r(geo["L"])
+    data["cp_position_m"] = _r(geo["s_cp"])
     data["modes"] = {"frequency_hz": [_r(f) for f in modes.frequencies_hz], "type": list(modes.types),
                      "m_eff_x": [_r(v) for v in modes.mass_shares[:, 0]],
                      "m_eff_y": [_r(v) for v in modes.mass_shares[:, 1]],
                      "m_eff_z": [_r(v) for v in modes.mass_shares[:, 2]]}
-    art.update(model=model, fem=fem, modes=modes)
-    jobs.figures(_figures_of("modes", art))
+    art["modes"] = modes
 
-    crane = load_crane_params()                      # thesis Table 5.3
-    crane6 = load_crane_params(variant="chapter6")   # chapter 6: m_p = 200 kg
-    data["crane"] = {k: _r(v) for k, v in dataclasses.asdict(crane).items()}
-    data["crane_chapter6"] = {k: _r(v) for k, v in dataclasses.asdict(crane6).items()}
 
-    # -- case II --------------------------------------------------------------------------
-    progress.stage("2/6 case II: moving force and moving mass")
+def _case2(data, art, crane, geo, short):
+    """Load case II: the payload mass crossing the top beam, as a force and as a mass."""
+    from ..loads import ConstantVelocity
+    from ..simulate import simulate_moving_load
+
     speed = 1.0
     w = crane.m_p * crane.g
     traj = ConstantVelocity(0.0, speed)
     dt2 = 0.01 if short else 0.005
-    case2 = {}
-    runs2 = {}
+    case2, runs2 = {}, {}
     for kind, kw in (("moving force", {"force": (0.0, -w, 0.0)}), ("moving mass", {"mass": crane.m_p})):
-        r = simulate_moving_load(fem, traj, dt=dt2, t_end=L / speed - 1e-6, progress=False, **kw)
+        r = simulate_moving_load(art["fem"], traj, dt=dt2, t_end=geo["L"] / speed - 1e-6, progress=False, **kw)
         dy = float(np.abs(r["cp_y"]).max())
         sy = float(np.abs(r["cp_static_y"]).max())
         case2[kind] = {"peak_cp_y_mm": _r(1e3 * dy), "static_cp_y_mm": _r(1e3 * sy), "daf": _r(dy / sy)}
         runs2[kind] = r
     data["case2"] = {"mass_kg": _r(crane.m_p), "speed_m_s": _r(speed), "dt_s": dt2, "runs": case2}
     art["case2"] = runs2
-    jobs.figures(_figures_of("case2", art))
 
-    # -- case I ---------------------------------------------------------------------------
-    t1 = 4.0 if short else 20.0
-    dt = 0.005
-    progress.stage(f"3/6 case I: 4 models, {t1:g} s each")
-    hold = Drive("acceleration")  # a_x = 0: the trolley stays at c_p (case I)
-    ini1 = Initial(x_T=s_cp, theta=math.radians(5.0), phi=math.radians(5.0))
-    sims1 = {"rigid": RigidCrane(crane, dt, drive=hold, rigid_cable=True),
-             "cable": RigidCrane(crane, dt, drive=hold),
-             "frame": FECrane(fem, crane, dt, drive=hold, flexibility="frame"),
-             "full": FECrane(fem, crane, dt, drive=hold, flexibility="full")}
-    runs1 = {}
-    for lab, sim in sims1.items():
-        runs1[lab] = _tagged(sim.run(ini1, t1, inputs=lambda t: 0.0), f"case1_{lab}", model)
+
+def _case1(data, art, sims1, geo, t1, model):
+    """Load case I: the crane at c_p, 5 deg initial swing, the four models (Table 5.5)."""
+    from ..params import Initial
+
+    ini1 = Initial(x_T=geo["s_cp"], theta=math.radians(5.0), phi=math.radians(5.0))
+    runs1 = {lab: _tagged(sim.run(ini1, t1, inputs=lambda t: 0.0), f"case1_{lab}", model)
+             for lab, sim in sims1.items()}
     rig = runs1["rigid"]
     case1 = {}
     for lab, r in runs1.items():
         case1[lab] = {"f_theta_hz": _r(_peak_hz(r, "theta")), "f_phi_hz": _r(_peak_hz(r, "phi")),
                       "max_abs_dtheta_deg": _r(np.degrees(np.max(np.abs(r["theta"] - rig["theta"])))),
                       "max_abs_cp_y_mm": _r(1e3 * np.max(np.abs(r["cp_y"])))}
-    data["case1"] = {"t_end_s": t1, "dt_s": dt, "theta0_deg": 5.0, "phi0_deg": 5.0, "runs": case1}
+    data["case1"] = {"t_end_s": t1, "dt_s": _DT, "theta0_deg": 5.0, "phi0_deg": 5.0, "runs": case1}
     art["case1"] = runs1
-    jobs.figures(_figures_of("case1", art))
 
-    # -- case III -------------------------------------------------------------------------
-    t3 = 14.0 if short else 30.0
-    progress.stage(f"4/6 case III: bang-bang move, {t3:g} s")
+
+def _case3(data, art, sims3, crane, geo, t3, model):
+    """Load case III: a bang-bang move of 6 m in 13 s, full flexibility against the rigid crane."""
+    from ..cases import BangBang
+    from ..params import Initial
+
     bb = BangBang.for_distance(6.0, crane.m_T + crane.m_p, 13.0)
     x0 = 1.0
     ini3 = Initial(x_T=x0)
-    full = FECrane(fem, crane, dt, flexibility="full")
+    full = sims3["full"]
     r3 = _tagged(full.run(ini3, t3, inputs=_Pulse(bb)), "case3_full", model)
-    rr = _tagged(RigidCrane(crane, dt, rigid_cable=True, length=L).run(ini3, t3, inputs=_Pulse(bb)), "case3_rigid",
-                 model)
+    rr = _tagged(sims3["rigid"].run(ini3, t3, inputs=_Pulse(bb)), "case3_rigid", model)
     # static c_p sag under the hanging crane along the travel, for the DAF
     xs = np.linspace(float(np.min(r3["x_T"])), float(np.max(r3["x_T"])), 25)
     st = np.array([full.measure(full.initial_state(Initial(x_T=float(x), frame="static_vertical")), ["cp_y"])[0]
                    for x in xs])
     static_peak = float(np.max(np.abs(st)))
+
+    def row(r, daf):
+        return {"final_x_T_m": _r(r["x_T"][-1]), "max_abs_theta_deg": _r(np.degrees(np.abs(r["theta"]).max())),
+                "max_abs_cp_x_mm": _r(1e3 * np.abs(r["cp_x"]).max()),
+                "max_abs_cp_y_mm": _r(1e3 * np.abs(r["cp_y"]).max()), "daf_cp_y": daf}
+
     data["case3"] = {
         "distance_m": 6.0, "duration_s": 13.0, "t_end_s": t3, "x0_m": x0, "drive_force_N": _r(bb.force),
-        "runs": {
-            "full": {"final_x_T_m": _r(r3["x_T"][-1]), "max_abs_theta_deg": _r(np.degrees(np.abs(r3["theta"]).max())),
-                     "max_abs_cp_x_mm": _r(1e3 * np.abs(r3["cp_x"]).max()),
-                     "max_abs_cp_y_mm": _r(1e3 * np.abs(r3["cp_y"]).max()),
-                     "daf_cp_y": _r(np.abs(r3["cp_y"]).max() / static_peak)},
-            "rigid": {"final_x_T_m": _r(rr["x_T"][-1]), "max_abs_theta_deg": _r(np.degrees(np.abs(rr["theta"]).max())),
-                      "max_abs_cp_x_mm": _r(1e3 * np.abs(rr["cp_x"]).max()),
-                      "max_abs_cp_y_mm": _r(1e3 * np.abs(rr["cp_y"]).max()), "daf_cp_y": None},
-        },
+        "runs": {"full": row(r3, _r(np.abs(r3["cp_y"]).max() / static_peak)), "rigid": row(rr, None)},
         "max_abs_dtheta_deg": _r(np.degrees(np.max(np.abs(r3["theta"] - rr["theta"])))),
         "static_cp_y_mm": _r(1e3 * static_peak),
     }
     art["case3"] = {"rigid": rr, "full": r3}
-    jobs.figures(_figures_of("case3", art))
-
-    # -- linear plants --------------------------------------------------------------------
-    progress.stage("5/6 linear plant along the travel")
-    _linear(data, art, fem, crane6, s_cp, L, short)
-    jobs.figures(_figures_of("linear", art))
-
-    # -- chapter 6 benchmark --------------------------------------------------------------
-    progress.stage("6/6 chapter 6 controller benchmark")
-    jobs.work_until(bench.get("futures", ()))  # render figures here while the last runs end
-    data["benchmark"] = _benchmark_collect(bench, art)
-    jobs.figures(_figures_of("benchmark", art))
-    return data, art
 
 
 def _figures_of(stage, art):
@@ -481,10 +531,15 @@ def _benchmark_start(jobs, short):
     if not hasattr(design, "run_one"):
         out["rows"] = design.run_benchmark(bench, plants=plants)
         return out
-    pairs = [(d, p) for d in bench.designs for p in (plants or d.scenario.plants)]
-    futures = [None] * len(pairs)
-    for i in sorted(range(len(pairs)), key=lambda i: pairs[i][1] == "rigid"):  # flexible first
-        futures[i] = jobs.task(_bench_run, *pairs[i])
+    # one task per design, its flexible run first; the fuzzy design first (its lookup
+    # tables make it the longest task), then the others in the file's order
+    tasks = [[(d, p) for p in sorted(plants or d.scenario.plants, key=lambda p: p == "rigid")]
+             for d in bench.designs]
+    tasks.sort(key=lambda t: t[0][0].kind != "fuzzy")
+    futures = [jobs.task(_bench_run, t) for t in tasks]
+    order = {(d.name, p): i for i, (d, p) in enumerate((d, p) for d in bench.designs
+                                                        for p in (plants or d.scenario.plants))}
+    out["tasks"] = [[order[(d.name, p)] for d, p in t] for t in tasks]
     out["futures"] = futures
     return out
 
@@ -494,7 +549,12 @@ def _benchmark_collect(started, art):
     if "skipped" in started:
         return {"skipped": started["skipped"]}
     full, keep, bench = started["full"], started["keep"], started["bench"]
-    rows = started.get("rows") or [f.result() for f in started["futures"]]
+    rows = started.get("rows")
+    if rows is None:  # back in the benchmark's order (design by design, its plants in order)
+        rows = [None] * sum(len(t) for t in started["tasks"])
+        for idx, f in zip(started["tasks"], started["futures"]):
+            for i, row in zip(idx, f.result()):
+                rows[i] = row
     scn = bench.scenario
     results = {r.label: r.result for r in rows if r.result is not None}
     metrics = {r.label: r.metrics for r in rows if r.metrics is not None}
