@@ -14,12 +14,13 @@ into a private temporary folder (never the working directory), runs gcc there an
 moves the library into the cache atomically, so concurrent processes can share one
 cache.
 
-A large Function missing from the cache (at least :data:`TIER_MIN_INSTRUCTIONS`
-instructions) is compiled in two tiers. This process compiles it at ``-O0`` (about 4x
-less compiler time: 1.5 s against 8.7 s for the largest pass of the demo) and uses that
-library; the library at the requested level (``-O1``) is then compiled by a detached,
-niced compiler process that outlives this one and moves its result into the cache
-atomically. The next process that finds it uses it; until then the ``-O0`` library is
+In a process that asked for it (:func:`tiered`: ``gantryctl demo``, a short first
+command), a large Function missing from the cache (at least
+:data:`TIER_MIN_INSTRUCTIONS` instructions) is compiled in two tiers. This process
+compiles it at ``-O0`` (about 4x less compiler time: 1.5 s against 8.7 s for the largest
+pass of the demo) and uses that library; the library at the requested level (``-O1``)
+is then compiled by a detached, niced compiler process that waits for this one to end
+(at most :data:`UPGRADE_WAIT_S`) and moves its result into the cache atomically. The next process that finds it uses it; until then the ``-O0`` library is
 used (no compiler call either way). Both libraries give the same numbers: the
 optimisation level does not change floating-point results (no ``-ffast-math``; the
 coupling passes are compiled with ``-ffp-contract=off``), only speed (a warm demo on
@@ -45,7 +46,8 @@ Environment
     lets a test or a user check that a warm run compiled nothing. The detached ``-O1``
     compilers do not write to it.
 ``GANTRYCTL_NO_TIER``
-    Non-empty: compile every library at its own flags at once (no ``-O0`` first tier).
+    Non-empty: never tier (every library at its own flags at once, even where
+    :func:`tiered` was called).
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library",
-           "compile_count", "run_compiler", "TIER_MIN_INSTRUCTIONS"]
+           "compile_count", "run_compiler", "tiered", "TIER_MIN_INSTRUCTIONS", "UPGRADE_WAIT_S"]
 
 #: Functions with at least this many instructions are compiled at ``-O0`` first (see the
 #: module docstring); below it gcc takes well under a second at ``-O1`` (the demo's
@@ -256,9 +258,37 @@ class _FileLock:
         return False
 
 
+_TIER = {"on": False, "wait_pid": None}
+
+
+def tiered(enabled=True, *, wait=True):
+    """Compile large missing Functions in two tiers from now on in this process (and its forks).
+
+    For a short command, the first thing a user runs (``gantryctl demo``): the command
+    uses ``-O0`` libraries compiled in a fraction of the time, and the libraries at the
+    requested flags are compiled after it, for the commands that follow. A long-lived
+    process (a sweep, a notebook) should not tier: it would run on ``-O0`` libraries to
+    its end. Off by default.
+
+    Parameters
+    ----------
+    enabled : bool
+        Tier from now on (True) or not (False).
+    wait : bool
+        The detached compilers wait for this process to end (at most
+        :data:`UPGRADE_WAIT_S`) before they start, so they do not compete with it.
+    """
+    _TIER["on"] = bool(enabled)
+    _TIER["wait_pid"] = os.getpid() if (enabled and wait) else None
+
+
+#: Longest wait [s] of a detached second-tier compile for the command that started it.
+UPGRADE_WAIT_S = 120
+
+
 def _quick_flags(fun, flags):
     """The first-tier flags for ``fun`` (``flags`` at ``-O0``), or None when it is not tiered."""
-    if os.environ.get("GANTRYCTL_NO_TIER"):
+    if os.environ.get("GANTRYCTL_NO_TIER") or not _TIER["on"]:
         return None
     if not any(f in ("-O1", "-O2", "-O3", "-Os") for f in flags):
         return None
@@ -301,12 +331,18 @@ def _upgrade(cc, src, lib, tmp, flags):
     else:
         os.close(fd)
     out = Path(tmp, lib.name)
-    script = ('"$@" >/dev/null 2>&1 && mv -f "$OUT" "$LIB"; rm -rf "$TMP"; rm -f "$MARK"')
-    nice = shutil.which("nice")
+    # wait (bounded) for the command that started it to end, then compile and move
+    script = ('i=0; while [ -n "$WAITPID" ] && [ $i -lt "$WAITN" ] && kill -0 "$WAITPID" 2>/dev/null; '
+              'do sleep 0.2; i=$((i+1)); done; '
+              '"$@" >/dev/null 2>&1 && mv -f "$OUT" "$LIB"; rm -rf "$TMP"; rm -f "$MARK"')
+    nice, flock = shutil.which("nice"), shutil.which("flock")
     sh = shutil.which("sh") or "/bin/sh"
-    argv = [sh, "-c", script, "sh"] + ([nice, "-n", "19"] if nice else []) + \
-        [cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"]
-    env = dict(os.environ, OUT=str(out), LIB=str(lib), TMP=str(tmp), MARK=str(mark))
+    # one detached compiler at a time per cache (flock: they queue instead of running at once)
+    argv = [sh, "-c", script, "sh"] + ([flock, str(lib.parent / ".upgrade.lock")] if flock else []) + \
+        ([nice, "-n", "19"] if nice else []) + [cc, *flags, "-shared", "-fPIC", "-w", "-o", str(out), str(src), "-lm"]
+    wait_pid = _TIER["wait_pid"]
+    env = dict(os.environ, OUT=str(out), LIB=str(lib), TMP=str(tmp), MARK=str(mark),
+               WAITPID="" if wait_pid is None else str(wait_pid), WAITN=str(int(UPGRADE_WAIT_S * 5)))
     try:
         # posix_spawn: no pipe a fork in another thread could hold; a new session
         pid = os.posix_spawn(sh, argv, env, setsid=True,

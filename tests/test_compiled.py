@@ -111,7 +111,11 @@ def test_a_large_function_is_used_at_O0_first_and_at_its_own_flags_once_compiled
     next lookup uses the -O1 library with no C generated and no compiler run."""
     monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
     monkeypatch.delenv("GANTRYCTL_NO_TIER", raising=False)
+    monkeypatch.setitem(compiled._TIER, "on", False)
+    monkeypatch.setitem(compiled._TIER, "wait_pid", None)
     monkeypatch.chdir(tmp_path)
+    assert compiled._quick_flags(_big_fun(), ("-O1",)) is None  # off unless asked for
+    compiled.tiered(True, wait=False)
     f = _big_fun()
     assert f.n_instructions() >= compiled.TIER_MIN_INSTRUCTIONS
     v = np.array([0.3, -0.2, 0.7, 1.1])
@@ -142,6 +146,7 @@ def test_a_large_function_is_used_at_O0_first_and_at_its_own_flags_once_compiled
 def test_no_tier_compiles_the_requested_flags_at_once(tmp_path, monkeypatch):
     monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
     monkeypatch.setenv("GANTRYCTL_NO_TIER", "1")
+    monkeypatch.setitem(compiled._TIER, "on", True)
     f = _big_fun(c=2.0)
     lib = compiled.library(f).result()
     assert lib.name == f"gantry_big_{compiled.function_key(f, ('-O1',))}.so"
@@ -264,3 +269,29 @@ def test_cache_dir_follows_the_environment(tmp_path, monkeypatch):
     monkeypatch.delenv("GANTRYCTL_CACHE")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert compiled.cache_dir() == tmp_path / "xdg" / "gantryctl" / "casadi"
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_the_detached_compile_waits_for_the_command_that_started_it(tmp_path):
+    """A tiering process gets its -O0 library at once; the -O1 one appears only after it ends."""
+    code = textwrap.dedent("""
+        import sys, time
+        sys.path.insert(0, sys.argv[1])
+        from gantryctl import compiled
+        from test_compiled import _big_fun
+        compiled.tiered(True)
+        lib = compiled.library(_big_fun(c=3.0)).result()
+        print(lib.name, flush=True)
+        time.sleep(3.0)
+        print(len(list(compiled.cache_dir().glob("*.so"))), flush=True)
+    """)
+    env = dict(os.environ, GANTRYCTL_CACHE=str(tmp_path), PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
+    env.pop("GANTRYCTL_NO_TIER", None)
+    p = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests")], env=env, capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    name, n_during = p.stdout.split()
+    assert n_during == "1"  # only the -O0 library while the command ran
+    _wait_for_upgrades(tmp_path / "casadi")
+    assert len(list((tmp_path / "casadi").glob("*.so"))) == 2
+    assert (tmp_path / "casadi" / name).exists()

@@ -771,6 +771,11 @@ def run(args):
 
         raise GantryError("need at least one worker", field="--workers", value=workers, expected=">= 1")
     jobs = None
+    from .. import compiled
+
+    tier = dict(compiled._TIER)
+    # a fresh cache: -O0 libraries now (~4x less gcc time), the -O1 ones after the demo
+    compiled.tiered(True)
     try:
         prog.stage("0/6 loading")
         _preload(args.short)
@@ -792,6 +797,7 @@ def run(args):
         if jobs is not None:
             jobs.close()
         prog.close()
+        compiled._TIER.update(tier)
     data["report"] = str(page)
     data["summary_s"] = summary_s
     data["runtime_s"] = round(time.perf_counter() - t0, 2)
