@@ -331,10 +331,11 @@ def _upgrade(cc, src, lib, tmp, flags):
     else:
         os.close(fd)
     out = Path(tmp, lib.name)
-    # wait (bounded) for the command that started it to end, then compile and move
+    # wait (bounded) for the command that started it to end, then compile and move (unless
+    # another process has compiled the library meanwhile)
     script = ('i=0; while [ -n "$WAITPID" ] && [ $i -lt "$WAITN" ] && kill -0 "$WAITPID" 2>/dev/null; '
               'do sleep 0.2; i=$((i+1)); done; '
-              '"$@" >/dev/null 2>&1 && mv -f "$OUT" "$LIB"; rm -rf "$TMP"; rm -f "$MARK"')
+              '[ -e "$LIB" ] || { "$@" >/dev/null 2>&1 && mv -f "$OUT" "$LIB"; }; rm -rf "$TMP"; rm -f "$MARK"')
     nice, flock = shutil.which("nice"), shutil.which("flock")
     sh = shutil.which("sh") or "/bin/sh"
     # one detached compiler at a time per cache (flock: they queue instead of running at once)
