@@ -275,6 +275,14 @@ def test_flexible_simulators_are_built_before_the_first_study(monkeypatch):
     from gantryctl.commands import demo as dm
     from gantryctl.fe import assemble as fa
 
+    # modules that bind modal_analysis by name at import: imported now, before the patch,
+    # so that none binds the patched function for the rest of the session
+    import gantryctl.basis  # noqa: F401
+    import gantryctl.cases  # noqa: F401
+    import gantryctl.newmark  # noqa: F401
+    import gantryctl.simulate  # noqa: F401
+    import gantryctl.studies  # noqa: F401
+
     order = []
     real_fe, real_modal = simulators.FECrane.__init__, fa.modal_analysis
 
@@ -282,15 +290,18 @@ def test_flexible_simulators_are_built_before_the_first_study(monkeypatch):
         order.append(("FECrane", k.get("drive") is None, k.get("flexibility")))
         return real_fe(self, *a, **k)
 
+    class _Stop(Exception):
+        """Stops the demo at the modal analysis: only the order is checked."""
+
     def modal(*a, **k):
         order.append(("modal",))
-        raise KeyboardInterrupt  # stop here: only the order is checked
+        raise _Stop
 
     monkeypatch.setattr(simulators.FECrane, "__init__", fe_init)
     monkeypatch.setattr(fa, "modal_analysis", modal)
     monkeypatch.setattr(dm, "_benchmark_start", lambda jobs, short: {"skipped": "test"})
     args = types.SimpleNamespace(model=dm.DEFAULT_MODEL, modes=4, short=True)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(_Stop):
         dm.compute(args, dm._Progress(8, enabled=False))
     assert order[-1] == ("modal",)
     assert order[0] == ("FECrane", True, "full")  # case III (force drive) first
