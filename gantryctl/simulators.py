@@ -557,14 +557,27 @@ class _Recorder:
     def result(self, info, energy):
         sim = self.sim
         R = np.vstack(self.blocks)
-        left = np.concatenate([np.atleast_1d(v) for v in self.left])
+        left = _flat(self.left)
         left[np.isnan(left)] = 0.0
-        held = np.concatenate([np.atleast_1d(v) for v in self.held] + ([left[-1:]] if self.pending else []))
+        held = _flat(self.held + ([left[-1:]] if self.pending else []))
         time = np.arange(R.shape[0]) * sim.dt * self.every
         outputs, out_names = sim._outputs(R, left, energy)
         X = R[:, :len(sim.state_names)]
         return SimulationResult(time, X.T, outputs.T, held[None, :], sim.state_names, out_names,
                                 sim.input_names, info)
+
+
+def _flat(parts):
+    """One float array of a list of floats and arrays (the recorder's commands)."""
+    if all(type(v) is float for v in parts):
+        return np.array(parts, dtype=float)
+    out = []
+    for v in parts:
+        if type(v) is float:
+            out.append(v)
+        else:
+            out.extend(np.ravel(v).tolist())
+    return np.array(out, dtype=float)
 
 
 def check_positive_or_zero(name, value):
@@ -1503,13 +1516,13 @@ class FECrane(Simulator):
         -------
         numpy.ndarray
         """
-        names = tuple(names)
-        idx = self._meas_idx.get(names)
-        if idx is None:
-            idx = self._meas_idx[names] = np.array([self.output_names.index(n) for n in names])
-        if idx.max() < len(state.frame.xc):  # crane states only: read them, build no row
-            return state.frame.xc[idx]
-        return self._row(state)[idx]
+        hit = self._meas_idx.get(names if type(names) is tuple else tuple(names))
+        if hit is None:
+            idx = np.array([self.output_names.index(n) for n in names])
+            # crane states only: read them, build no row
+            hit = self._meas_idx[tuple(names)] = (idx, bool(idx.max() < len(self.state_names)))
+        idx, direct = hit
+        return state.frame.xc[idx] if direct else self._row(state)[idx]
 
     def _outputs(self, R, cmd, energy):
         if energy:
