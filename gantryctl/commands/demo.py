@@ -640,6 +640,11 @@ def text_summary(data):
             state = "FAILED" if run["failed"] else ("arrived" if mt.get("arrived") else "not arrived")
             out.append(f"  {lab:<24} {state:<11} transfer {_f(mt.get('transfer_time_s'), '6.2f')} s, residual swing "
                        f"{_f(mt.get('residual_swing_deg'), '.3g')} deg, peak swing {_f(mt.get('peak_swing_deg'), '.3f')} deg")
+        if b.get("designs_left_out"):
+            # the thesis' printed settings do not reach the target (docs/control_benchmark.md):
+            # say where the tuned designs, which do, are
+            out.append(f"  (the thesis' printed settings; the other designs, {', '.join(b['designs_left_out'])}: "
+                       f"gantryctl design benchmark, docs/control_benchmark.md)")
     return "\n".join(out)
 
 
