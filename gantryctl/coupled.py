@@ -1453,27 +1453,101 @@ class CoupledStepper:
     def __init__(self, sim, xc0, u0, *, q0=None, v0=None, structure_load=None):
         self.sim = sim
         self.k = 0  # time level of the state
-        cm, nm, sup = sim.crane_model, sim.nm, sim.support
-        dt = sim.dt
         u0 = np.asarray(u0, dtype=float)
+        xc = self._check_crane_state(xc0)
+        X, e = self._initial_frame(xc, u0, q0, v0)
+        P = self._gather_map()
+        self.last = self._initial_acceleration(X, xc, e, u0, structure_load)
+        self.X, self.xc, self.e = X, xc, e
+        self.structure_load = structure_load
+        self._bind_inputs(P)
+        self._step_constants()
+
+    def _check_crane_state(self, xc0):
+        """Check the initial crane state and index its named entries.
+
+        Sets ``names`` and the indices ``ix`` (``x_T``), ``ixd`` (``x_T_dot``) and ``iphi``
+        (``phi``, None for a planar crane).
+
+        Parameters
+        ----------
+        xc0 : array_like
+            Initial crane state, ordered as the crane model's ``crane_state_names``.
+
+        Returns
+        -------
+        ndarray
+            A flat float copy of ``xc0`` (the stepper's own state).
+
+        Raises
+        ------
+        GantryError
+            ``xc0`` of the wrong size or with a non-finite entry.
+        SimulationError
+            A swing angle ``phi`` at the spherical-coordinate singularity.
+        """
+        cm = self.sim.crane_model
         xc = np.asarray(xc0, dtype=float).ravel().copy()
         if xc.size != cm.n_xc or not np.all(np.isfinite(xc)):
             raise GantryError("wrong or non-finite crane state", field="xc0", value=xc.size,
                               expected=f"{cm.n_xc} finite values: {', '.join(cm.crane_state_names)}")
         names = cm.crane_state_names
         self.names = names
-        self.ix = ix = names.index("x_T")
+        self.ix = names.index("x_T")
+        self.ixd = names.index("x_T_dot")
         self.iphi = names.index("phi") if "phi" in names else None
         if self.iphi is not None:
-            sim._check_phi(xc[self.iphi], 0.0)
-        e = sup.locate(xc[ix], 0.0)
+            self.sim._check_phi(xc[self.iphi], 0.0)
+        return xc
+
+    def _initial_frame(self, xc, u0, q0, v0):
+        """The element under the trolley and the frame's displacement and velocity at t = 0.
+
+        Parameters
+        ----------
+        xc : ndarray
+            Initial crane state.
+        u0 : ndarray
+            The three inputs at t = 0.
+        q0, v0 : ndarray or None
+            Initial frame displacement and velocity on the free DOFs [m, rad] and
+            [m/s, rad/s] (None: the static deflection under the crane at ``xc``; at rest).
+
+        Returns
+        -------
+        X : ndarray, shape (4, n + 1)
+            Rows ``q, v, a, a_new`` on the padded free DOFs, the accelerations still zero.
+        e : int
+            Element under the trolley.
+
+        Raises
+        ------
+        SimulationError
+            The trolley off the top beam.
+        """
+        sim = self.sim
+        e = sim.support.locate(xc[self.ix], 0.0)
         n = sim.n
         self.n = n
         X = np.zeros((4, n + 1))  # rows q, v, a, a_new; entry n is the dummy slot (always 0)
-        X[0, :n] = sim.static_state(xc[ix], xc, u0) if q0 is None else np.asarray(q0, float)
+        X[0, :n] = sim.static_state(xc[self.ix], xc, u0) if q0 is None else np.asarray(q0, float)
         if v0 is not None:
             X[1, :n] = np.asarray(v0, float)
-        pc = sim.p_crane
+        return X, e
+
+    def _gather_map(self):
+        """The constant map ``P`` from gathered element rows to the crane pass inputs.
+
+        Also sets the coupling flags ``iterated`` (more than one pass) and ``fixed``
+        (exactly two passes, the corrected coupling).
+
+        Returns
+        -------
+        ndarray, shape (8, 4)
+            ``P`` applied to the gathered rows ``X[:, idx] = (q, v, a, a_new)``.
+        """
+        sim, nm = self.sim, self.sim.nm
+        dt = sim.dt
         a0c, a1c, a2, a3, a4, a5, a6, a7 = nm.a
         beta = nm.beta
         # Gathered element rows X[:, idx] = (q, v, a, a_new) map to the pass inputs by P:
@@ -1482,20 +1556,43 @@ class CoupledStepper:
         # (hm, hc) = (a0 q + a2 v + a3 a, a1 q + a4 v + a5 a) at t for the effective load
         self.iterated = sim.coupling != "thesis"
         self.fixed = sim.coupling == "corrected"
-        P = np.array([[1, 0, 0, 0], [0, 1, 0, 0],
-                      [0, 0, 0.5, 0.5] if self.iterated else [0, 0, 1, 0],
-                      [1, dt, dt * dt * (0.5 - beta), dt * dt * beta],
-                      [0, 1, a6, a7],
-                      [0, 0, 0, 1],
-                      [a0c, a2, a3, 0],
-                      [a1c, a4, a5, 0]], float)
-        self.ixd = ixd = names.index("x_T_dot")
-        # initial acceleration (Eq. 61) from the equations of motion at t = 0
+        return np.array([[1, 0, 0, 0], [0, 1, 0, 0],
+                         [0, 0, 0.5, 0.5] if self.iterated else [0, 0, 1, 0],
+                         [1, dt, dt * dt * (0.5 - beta), dt * dt * beta],
+                         [0, 1, a6, a7],
+                         [0, 0, 0, 1],
+                         [a0c, a2, a3, 0],
+                         [a1c, a4, a5, 0]], float)
+
+    def _initial_acceleration(self, X, xc, e, u0, structure_load):
+        """Fill the frame acceleration at t = 0 (Eq. 61) from the equations of motion.
+
+        Parameters
+        ----------
+        X : ndarray, shape (4, n + 1)
+            Frame rows; row 2 (``a``) is written.
+        xc : ndarray
+            Initial crane state.
+        e : int
+            Element under the trolley.
+        u0 : ndarray
+            The three inputs at t = 0.
+        structure_load : callable or None
+            Time-varying load on the free DOFs [N], added at t = 0.
+
+        Returns
+        -------
+        tuple
+            The step outputs at t = 0: ``x_T_ddot`` [m/s^2], the drive force [N], the
+            contact force (x, y, z) [N] and the passes (1).
+        """
+        sim, nm, sup = self.sim, self.sim.nm, self.sim.support
+        ix, ixd, n = self.ix, self.ixd, self.n
         idx = nm.idx[e]
         G = X[:, idx]
         pf = sup.params(e)
         xcd0, f_s0, drive0 = (np.asarray(o).ravel() for o in
-                              sim._rhs_fn(xc, G[0], G[1], G[2], u0, np.concatenate([pc, pf])))
+                              sim._rhs_fn(xc, G[0], G[1], G[2], u0, np.concatenate([sim.p_crane, pf])))
         N, dN, ddN = sup.shapes(e, xc[ix])
         m = sim.m_move
         Vm, Vc, Vk = m * N, 2 * m * xc[ixd] * dN, m * (xc[ixd] ** 2 * ddN + xcd0[ixd] * dN)
@@ -1503,12 +1600,23 @@ class CoupledStepper:
                     else sim.F_ext + np.asarray(structure_load(0.0), dtype=float))
         F0[idx] += f_s0 + N.T @ (Vc @ G[1] + Vk @ G[0])
         X[2, :n] = nm.initial_acceleration(X[0, :n], X[1, :n], F0[:n], e, N.T, Vm, Vc, Vk)
-        self.X, self.xc, self.e = X, xc, e
-        self.structure_load = structure_load
         # step outputs: x_T_ddot, drive force, contact force (x, y, z), passes
-        self.last = (float(xcd0[ixd]), float(drive0[0]), np.linalg.lstsq(N.T, f_s0, rcond=None)[0], 1)
+        return float(xcd0[ixd]), float(drive0[0]), np.linalg.lstsq(N.T, f_s0, rcond=None)[0], 1
 
-        # views into the native call's input buffer, filled in place
+    def _bind_inputs(self, P):
+        """Lay out the compiled pass's input vector and fill its constant parts.
+
+        The ``v_*`` attributes and ``G4`` are views into one buffer (the native call's own
+        where it has one), so a step writes the pass inputs in place and copies nothing.
+
+        Parameters
+        ----------
+        P : ndarray, shape (8, 4)
+            The gather map of :meth:`_gather_map`.
+        """
+        sim, nm = self.sim, self.sim.nm
+        dt = sim.dt
+        a0c, a1c = nm.a[0], nm.a[1]
         fn = sim._pass_fn
         fused = sim._fused_fn if sim.coupling == "corrected" else None
         if fused is not None and hasattr(fused, "share_input") and hasattr(fn, "inbuf"):
@@ -1521,11 +1629,16 @@ class CoupledStepper:
         cuts = np.cumsum([0] + sim._in_sizes)
         (self.v_xc, v_G4, self.v_y0e, self.v_u0, self.v_u1, self.v_pf0, self.v_pf1, self.v_Ge, v_pc, v_P,
          self.v_t0, self.v_h, v_dt, v_a0, v_a1) = (vin[cuts[i]:cuts[i + 1]] for i in range(15))
-        ns = sup.n_s
-        v_pc[:] = pc
+        v_pc[:] = sim.p_crane
         v_P[:] = P.ravel(order="F")
         self.v_t0[0], self.v_h[0], v_dt[0], v_a0[0], v_a1[0] = 0.0, dt, dt, a0c, a1c
-        self.G4 = v_G4.reshape(ns, 4).T  # column-major (4 x ns) view: G4[r] is row r
+        self.G4 = v_G4.reshape(sim.support.n_s, 4).T  # column-major (4 x ns) view: G4[r] is row r
+
+    def _step_constants(self):
+        """Precompute what every step reuses: output offsets, the constant load and its
+        solve, the Newmark history coefficients, the node bounds and the pass count."""
+        sim, nm, sup = self.sim, self.sim.nm, self.sim.support
+        a0c, a1c, a2, a3, a4, a5 = nm.a[:6]
         self.oc = np.cumsum([0] + sim._out_sizes)
         self.F_base = nm.pad(sim.F_ext)
         self.Hm = np.array([[a0c, a2, a3], [a1c, a4, a5]])
@@ -1782,57 +1895,140 @@ class _NativeLoop:
     """
 
     def __init__(self, st, lib):
-        sim, nm, sup = st.sim, st.sim.nm, st.sim.support
         self.lib = lib
         self.st = st
-        n = nm.n
-        keep = []  # every buffer the C side points to
-        ch = nm.chol
+        # every object the C side points to (arrays, libraries, argument vectors): the
+        # tables hold bare addresses, so these must live as long as the loop
+        self._keep = []
+        fused = st.sim.coupling == "corrected"
+        fm, fp = self._pass_tables(fused)
+        self._state_buffers()
+        self.P = self._pointer_table(fm, fp)
+        self.I, self.D = self._scalar_tables(fused)
+        self.width = st.sim.crane_model.n_xc + 5 + self.outd.size
+        self._ie, self._iloaded, self._ilaw, self._ik = _I.index("e"), _I.index("loaded"), _I.index("law"), _I.index("k")
+        self._passes = 2 if fused else 1
+        self._drive = False
+        self._cap = 0
+        self.buffers(16)
+        self._run = lib.gk_run
+        self._Pa, self._Ia, self._Da = ctypes.addressof(self.P), self.I.ctypes.data, self.D.ctypes.data
 
-        def arr(a, dtype=float):
-            a = np.ascontiguousarray(a, dtype=dtype)
-            keep.append(a)
-            return a
+    def _arr(self, a, dtype=float):
+        """``a`` as a C-contiguous array of ``dtype``, kept alive with the loop.
 
-        def fun_tables(fun):
-            path = _compiled.library(fun, PASS_FLAGS).result()
-            if path is None:
-                raise OSError("no native pass")
-            dl = ctypes.CDLL(str(path))
-            keep.append(dl)
-            f = getattr(dl, fun.name())
-            work = getattr(dl, f"{fun.name()}_work")
-            sz = [ctypes.c_longlong(0) for _ in range(4)]
-            work(*(ctypes.byref(x) for x in sz))
-            n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
-            out = arr(np.zeros(fun.nnz_out(0)))
-            argv = (ctypes.c_void_p * n_arg)()
-            resv = (ctypes.c_void_p * n_res)()
-            argv[0] = st.vin.ctypes.data
-            resv[0] = out.ctypes.data
-            iw, w = arr(np.zeros(n_iw, dtype=np.int64), np.int64), arr(np.zeros(n_w))
-            keep.extend([argv, resv])
-            return (ctypes.cast(f, ctypes.c_void_p).value, ctypes.addressof(argv), ctypes.addressof(resv),
-                    iw.ctypes.data, w.ctypes.data, out)
+        Parameters
+        ----------
+        a : array_like
+            The data.
+        dtype : numpy dtype
+            Element type the C side reads.
 
-        flat, flat2 = sim._pass_funs
-        fused = sim.coupling == "corrected"
-        fm = fun_tables(flat2 if fused else flat)
-        fp = fun_tables(flat)
+        Returns
+        -------
+        ndarray
+            ``a`` itself when already contiguous and of ``dtype``, else a copy.
+        """
+        a = np.ascontiguousarray(a, dtype=dtype)
+        self._keep.append(a)
+        return a
+
+    def _fun_tables(self, fun):
+        """Load the compiled crane pass ``fun`` and its call tables for the C loop.
+
+        Parameters
+        ----------
+        fun : casadi.Function
+            A flat crane pass (one input vector, the shared ``vin``; one output vector).
+
+        Returns
+        -------
+        tuple
+            ``(function address, argument vector address, result vector address, integer
+            work address, real work address, output array)``.
+
+        Raises
+        ------
+        OSError
+            No compiled library for ``fun`` (no compiler).
+        """
+        path = _compiled.library(fun, PASS_FLAGS).result()
+        if path is None:
+            raise OSError("no native pass")
+        dl = ctypes.CDLL(str(path))
+        self._keep.append(dl)  # unloading the library would leave a dangling function pointer
+        f = getattr(dl, fun.name())
+        work = getattr(dl, f"{fun.name()}_work")
+        sz = [ctypes.c_longlong(0) for _ in range(4)]
+        work(*(ctypes.byref(x) for x in sz))
+        n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
+        out = self._arr(np.zeros(fun.nnz_out(0)))
+        argv = (ctypes.c_void_p * n_arg)()
+        resv = (ctypes.c_void_p * n_res)()
+        argv[0] = self.st.vin.ctypes.data
+        resv[0] = out.ctypes.data
+        iw, w = self._arr(np.zeros(n_iw, dtype=np.int64), np.int64), self._arr(np.zeros(n_w))
+        self._keep.extend([argv, resv])
+        return (ctypes.cast(f, ctypes.c_void_p).value, ctypes.addressof(argv), ctypes.addressof(resv),
+                iw.ctypes.data, w.ctypes.data, out)
+
+    def _pass_tables(self, fused):
+        """Call tables of the step's main pass and of the single pass.
+
+        Parameters
+        ----------
+        fused : bool
+            Corrected coupling: the main call runs both passes fused.
+
+        Returns
+        -------
+        fm, fp : tuple
+            :meth:`_fun_tables` of the main and of the single pass.
+        """
+        flat, flat2 = self.st.sim._pass_funs
+        fm = self._fun_tables(flat2 if fused else flat)
+        fp = self._fun_tables(flat)
         self.out_main, self.out_pass = fm[5], fp[5]
+        return fm, fp
+
+    def _state_buffers(self):
+        """The loop's own work vectors: crane state, ``y0``, ``q1``, ``b``, the history
+        terms ``hm, hc`` and the recorded DOFs ``outd``."""
+        sim, st = self.st.sim, self.st
+        n = sim.nm.n
+        arr = self._arr
         self.xc = arr(st.xc)
         self.y0, self.q1, self.b = (arr(np.zeros(n + 1)) for _ in range(3))
         H = arr(np.zeros(2 * (n + 1)))  # (hm; hc): the column space of S = [M C]
         self.hm, self.hc = H[:n + 1], H[n + 1:]
-        tab = nm.idx
         self.outd = arr(sim.out_dofs, np.int32)
-        ns = sup.n_s
+
+    def _pointer_table(self, fm, fp):
+        """The array of addresses ``gk_run`` reads, in the order of ``_P``.
+
+        Parameters
+        ----------
+        fm, fp : tuple
+            :meth:`_fun_tables` of the main and of the single pass.
+
+        Returns
+        -------
+        ctypes array of c_void_p
+            One address per name of ``_P`` (None for an absent ``Z``).
+
+        Raises
+        ------
+        ValueError
+            The stepper's frame rows or base load not C-contiguous (the C loop writes them).
+        """
+        st = self.st
+        nm, sup = st.sim.nm, st.sim.support
+        n, ch, S, arr = nm.n, nm.chol, nm.S, self._arr
         x_nodes = getattr(sup, "x_nodes", None)
-        S = nm.S
         ptr = {
             "L": ch.Le, "rp": ch.rp, "first": ch.first, "perm": ch.perm, "work": arr(np.zeros(n + 1)),
             "Sp": arr(S.indptr, np.int32), "Si": arr(S.indices, np.int32), "Sx": arr(S.data),
-            "F": st.F_base, "X": st.X, "idx": arr(tab, np.int32),
+            "F": st.F_base, "X": st.X, "idx": arr(nm.idx, np.int32),
             "Z": arr(nm.Z) if nm.Z is not None else None,
             "Gs": arr(np.stack([g.ravel(order="F") for g in nm.G])),
             "PF": arr(self._params_table(sup)),
@@ -1843,17 +2039,40 @@ class _NativeLoop:
             "outd": self.outd, "xc": self.xc, "y0": self.y0, "hm": self.hm, "hc": self.hc, "q1": self.q1,
             "b": self.b, "iperm": arr(ch.iperm, np.int64),
         }
+        # X and F_base are the stepper's own arrays, shared in place rather than copied
         if not (st.X.flags.c_contiguous and st.F_base.flags.c_contiguous):
             raise ValueError("non-contiguous state")
         P = (ctypes.c_void_p * len(_P))()
         for i, k in enumerate(_P):
             v = ptr[k]
             P[i] = None if v is None else (v if isinstance(v, int) else v.ctypes.data)
+        return P
+
+    def _scalar_tables(self, fused):
+        """The integer and real parameter tables of ``gk_run``, in the orders of ``_I``, ``_D``.
+
+        Parameters
+        ----------
+        fused : bool
+            Corrected coupling: both passes fused in the main call.
+
+        Returns
+        -------
+        I : ndarray of int64
+            Sizes, input and output offsets, state indices and the stepper's counters.
+        D : ndarray of float
+            Newmark coefficients, ``dt`` [s] and the beam length [m]; the drive-law slots
+            are filled by :meth:`set_law`.
+        """
+        st = self.st
+        sim = st.sim
+        nm, sup, cm = sim.nm, sim.support, sim.crane_model
+        ch = nm.chol
+        x_nodes = getattr(sup, "x_nodes", None)
         cuts = np.cumsum([0] + sim._in_sizes)
         oc = st.oc
-        cm = sim.crane_model
-        ints = {"n": n, "kd": ch.kd, "s_cols": S.shape[1], "ns": ns, "nxc": cm.n_xc, "ne": sup.n_elements,
-                "npf": sup.params(0).size,
+        ints = {"n": nm.n, "kd": ch.kd, "s_cols": nm.S.shape[1], "ns": sup.n_s, "nxc": cm.n_xc,
+                "ne": sup.n_elements, "npf": sup.params(0).size,
                 "nnodes": 0 if x_nodes is None else len(x_nodes),
                 "o_xc": cuts[0], "o_G4": cuts[1], "o_y0e": cuts[2], "o_u0": cuts[3], "o_u1": cuts[4],
                 "o_pf0": cuts[5], "o_pf1": cuts[6], "o_Ge": cuts[7], "o_t0": cuts[10], "o_h": cuts[11],
@@ -1862,21 +2081,12 @@ class _NativeLoop:
                 "ix": st.ix, "ixd": st.ixd, "iphi": -1 if st.iphi is None else st.iphi,
                 "nout": self.outd.size, "law": 0, "e": st.e, "loaded": -1, "hasz": int(nm.Z is not None),
                 "k": st.k, "every": st.check_every}
-        self.I = np.array([int(ints[k]) for k in _I], dtype=np.int64)
-        self.D = np.zeros(len(_D))
-        self.D[:8] = nm.a
-        self.D[_D.index("dt")] = sim.dt
-        self.D[_D.index("length")] = getattr(sup, "length", math.inf)
-        self.P = P
-        self._keep = keep
-        self.width = cm.n_xc + 5 + self.outd.size
-        self._ie, self._iloaded, self._ilaw, self._ik = _I.index("e"), _I.index("loaded"), _I.index("law"), _I.index("k")
-        self._passes = 2 if fused else 1
-        self._drive = False
-        self._cap = 0
-        self.buffers(16)
-        self._run = lib.gk_run
-        self._Pa, self._Ia, self._Da = ctypes.addressof(P), self.I.ctypes.data, self.D.ctypes.data
+        I = np.array([int(ints[k]) for k in _I], dtype=np.int64)
+        D = np.zeros(len(_D))
+        D[:8] = nm.a
+        D[_D.index("dt")] = sim.dt
+        D[_D.index("length")] = getattr(sup, "length", math.inf)
+        return I, D
 
     @staticmethod
     def _params_table(sup):
