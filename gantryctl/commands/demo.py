@@ -652,19 +652,77 @@ def build_report(data, art, out_dir, images=None):
     from .. import report as rp
 
     if images is None:
-        jobs = _Jobs(1, ("png",) if data["short"] else ("png", "svg"))
-        for stage in _FIGURE_STAGES:
-            jobs.figures(_figures_of(stage, art))
-        images = jobs.finish()
-
-    def figure(name, caption):
-        img = images[name]
-        rep.image(name, img["png"], img.get("svg"), caption=caption)
-
+        images = _render_figures(art, data["short"])
     rep = rp.HTMLReport(f"gantryctl demo: {data['model']}", svg=not data["short"],
                         subtitle=f"gantryctl {data['gantryctl']}; "
                                  + ("short run (--short)" if data["short"] else "thesis durations")
                                  + "; SI units, x along the top beam, y up, z lateral")
+    _report_modal(rep, data, images)
+    _report_case2(rep, data, images)
+    _report_case1(rep, data, images)
+    _report_case3(rep, data, images)
+    _report_linear(rep, data, images)
+    _report_benchmark(rep, data, art, images)
+    rep.data(data)
+    page = rep.write(out_dir)
+    _save_runs(art, out_dir)
+    return page
+
+
+def _render_figures(art, short):
+    """Draw every figure of the report here, in this process.
+
+    For callers without the demo's job queue (a report rebuilt from saved ``art``);
+    :func:`run` renders them on its workers instead.
+
+    Parameters
+    ----------
+    art : dict
+        The result objects of :func:`compute`.
+    short : bool
+        A short run: PNG only (as ``--short``), else PNG and SVG.
+
+    Returns
+    -------
+    dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
+    jobs = _Jobs(1, ("png",) if short else ("png", "svg"))
+    for stage in _FIGURE_STAGES:
+        jobs.figures(_figures_of(stage, art))
+    return jobs.finish()
+
+
+def _figure(rep, images, name, caption):
+    """Put one rendered figure on the page (its SVG too when it was rendered).
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    name : str
+        The figure's name (key of ``images`` and its file name).
+    caption : str
+        The caption under the figure.
+    """
+    img = images[name]
+    rep.image(name, img["png"], img.get("svg"), caption=caption)
+
+
+def _report_modal(rep, data, images):
+    """Section 1: the modal analysis of the framework (thesis Table 5.1).
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["modes"]``.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     m = data["modes"]
     rep.section("1. Modal analysis of the framework",
                 "Thesis Table 5.1 (first three): 6.56 Hz axial, 6.65 Hz lateral, 6.78 Hz vertical.")
@@ -672,16 +730,42 @@ def build_report(data, art, out_dir, images=None):
               [[i + 1, f, t, a, b, c] for i, (f, t, a, b, c) in
                enumerate(zip(m["frequency_hz"], m["type"], m["m_eff_x"], m["m_eff_y"], m["m_eff_z"]))],
               caption="Natural frequencies, mode types, effective-mass shares", table_id="modes")
-    figure("mode_shapes", "The first mode shapes on the 3D frame")
+    _figure(rep, images, "mode_shapes", "The first mode shapes on the 3D frame")
 
+
+def _report_case2(rep, data, images):
+    """Section 2: load case II, the payload mass crossing the top beam.
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["case2"]``.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     c2 = data["case2"]
     rep.section("2. Load case II: moving loads",
                 f"{c2['mass_kg']:g} kg crossing the top beam at {c2['speed_m_s']:g} m/s, undamped frame.")
     rep.table(["load", "peak |uy(c_p)| [mm]", "static peak [mm]", "DAF [-]"],
               [[k, v["peak_cp_y_mm"], v["static_cp_y_mm"], v["daf"]] for k, v in c2["runs"].items()],
               table_id="case2")
-    figure("case2_cp", "c_p vertical displacement, dynamic and static")
+    _figure(rep, images, "case2_cp", "c_p vertical displacement, dynamic and static")
 
+
+def _report_case1(rep, data, images):
+    """Section 3: load case I, the crane at c_p, rigid against flexible (thesis Table 5.5).
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["case1"]``.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     c1 = data["case1"]
     rep.section("3. Load case I: the crane at c_p, rigid vs flexible",
                 f"theta0 = phi0 = {c1['theta0_deg']:g} deg, {c1['t_end_s']:g} s; thesis Table 5.5: rigid 0.4985, "
@@ -689,9 +773,22 @@ def build_report(data, art, out_dir, images=None):
     rep.table(["model", "f_theta [Hz]", "f_phi [Hz]", "max |theta - theta_rigid| [deg]", "max |uy(c_p)| [mm]"],
               [[k, v["f_theta_hz"], v["f_phi_hz"], v["max_abs_dtheta_deg"], v["max_abs_cp_y_mm"]]
                for k, v in c1["runs"].items()], table_id="case1")
-    figure("case1_histories", "Swing angles and the c_p deflection (rigid model dashed)")
-    figure("case1_spectrum", "Spectrum of the in-plane swing, peaks labelled")
+    _figure(rep, images, "case1_histories", "Swing angles and the c_p deflection (rigid model dashed)")
+    _figure(rep, images, "case1_spectrum", "Spectrum of the in-plane swing, peaks labelled")
 
+
+def _report_case3(rep, data, images):
+    """Section 4: load case III, a bang-bang move, full flexibility against the rigid crane.
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["case3"]``.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     c3 = data["case3"]
     rep.section("4. Load case III: a bang-bang move",
                 f"{c3['drive_force_N']:.1f} N bang-bang over {c3['distance_m']:g} m in {c3['duration_s']:g} s "
@@ -699,9 +796,23 @@ def build_report(data, art, out_dir, images=None):
     rep.table(["model", "final x_T [m]", "max |theta| [deg]", "max |ux(c_p)| [mm]", "max |uy(c_p)| [mm]", "DAF uy [-]"],
               [[k, v["final_x_T_m"], v["max_abs_theta_deg"], v["max_abs_cp_x_mm"], v["max_abs_cp_y_mm"], v["daf_cp_y"]]
                for k, v in c3["runs"].items()], table_id="case3")
-    figure("case3_histories", "Trolley, swing, drive force and c_p (rigid model dashed)")
-    figure("case3_spectrum", "Spectrum of the swing during and after the move")
+    _figure(rep, images, "case3_histories", "Trolley, swing, drive force and c_p (rigid model dashed)")
+    _figure(rep, images, "case3_spectrum", "Spectrum of the swing during and after the move")
 
+
+def _report_linear(rep, data, images):
+    """Section 5: the linear plant of the chapter 6 crane along the travel.
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["linear"]`` and
+        ``data["crane_chapter6"]``.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     li = data["linear"]
     rep.section("5. The linear plant along the travel",
                 f"Chapter 6 crane (m_p = {data['crane_chapter6']['m_p']:g} kg), planar swing, "
@@ -712,36 +823,64 @@ def build_report(data, art, out_dir, images=None):
     rep.table(["parameter", "values", "swing frequency [Hz]"],
               [[p, f"{v['values'][0]:g}..{v['values'][-1]:g}", f"{min(v['swing_hz']):.6g}..{max(v['swing_hz']):.6g}"]
                for p, v in li["migration"].items()], caption="Swing pole over the sweeps", table_id="migration")
-    figure("bode_family", "Bode diagrams, colour = trolley position")
-    figure("step_family", "Step responses, colour = trolley position")
-    figure("pole_migration", "Poles along the travel, over payload mass and cable length")
+    _figure(rep, images, "bode_family", "Bode diagrams, colour = trolley position")
+    _figure(rep, images, "step_family", "Step responses, colour = trolley position")
+    _figure(rep, images, "pole_migration", "Poles along the travel, over payload mass and cable length")
 
+
+def _report_benchmark(rep, data, art, images):
+    """Section 6: the chapter 6 controller benchmark (or why it was skipped).
+
+    Parameters
+    ----------
+    rep : gantryctl.report.HTMLReport
+        The page being written.
+    data : dict
+        The summary numbers of :func:`compute`; reads ``data["benchmark"]``.
+    art : dict
+        The result objects of :func:`compute`; reads ``art["benchmark"]`` unless the
+        benchmark was skipped.
+    images : dict of str to dict
+        Rendered images by figure name (format -> bytes).
+    """
     b = data["benchmark"]
     rep.section("6. Chapter 6 controller benchmark")
     if "skipped" in b:
         rep.paragraph(f"Skipped: {b['skipped']}.", note=True)
-    else:
-        bm = art["benchmark"]
-        rep.paragraph(f"Benchmark {b['name']!r} (designs/benchmark.toml), the thesis' designs (Table 6.4): transfer "
-                      f"from {b['x_start_m']:g} m to {b['target_m']:g} m, {b['t_end_s']:g} s; metrics as defined in "
-                      "docs/metrics.md. The other designs (" + (", ".join(b["designs_left_out"]) or "none")
-                      + ") run with `gantryctl design benchmark`.")
-        rep.table(["run", "status"] + [f"{k} [{u}]" for k, u in _BENCH_COLUMNS],
-                  [[lab, "FAILED" if run["failed"] else ("arrived" if (run["metrics"] or {}).get("arrived")
-                                                         else "not arrived")]
-                   + [(run["metrics"] or {}).get(k) for k, _ in _BENCH_COLUMNS] for lab, run in b["runs"].items()],
-                  caption="Transfer metrics of every design on every plant", table_id="benchmark")
-        if bm["results"]:
-            figure("benchmark_closed_loop",
-                   "Closed-loop transfers: one colour per design; rigid crane dashed, flexible solid")
-    rep.data(data)
-    page = rep.write(out_dir)
+        return
+    bm = art["benchmark"]
+    rep.paragraph(f"Benchmark {b['name']!r} (designs/benchmark.toml), the thesis' designs (Table 6.4): transfer "
+                  f"from {b['x_start_m']:g} m to {b['target_m']:g} m, {b['t_end_s']:g} s; metrics as defined in "
+                  "docs/metrics.md. The other designs (" + (", ".join(b["designs_left_out"]) or "none")
+                  + ") run with `gantryctl design benchmark`.")
+    rep.table(["run", "status"] + [f"{k} [{u}]" for k, u in _BENCH_COLUMNS],
+              [[lab, "FAILED" if run["failed"] else ("arrived" if (run["metrics"] or {}).get("arrived")
+                                                     else "not arrived")]
+               + [(run["metrics"] or {}).get(k) for k, _ in _BENCH_COLUMNS] for lab, run in b["runs"].items()],
+              caption="Transfer metrics of every design on every plant", table_id="benchmark")
+    # no run left a result: _figures_of queued no figure, so ``images`` has none to show
+    if bm["results"]:
+        _figure(rep, images, "benchmark_closed_loop",
+                "Closed-loop transfers: one colour per design; rigid crane dashed, flexible solid")
+
+
+def _save_runs(art, out_dir):
+    """Save the runs of cases I and III beside the page, under ``results/``.
+
+    Saved as ``.npz`` so that ``gantryctl report`` can redraw them without rerunning the demo.
+
+    Parameters
+    ----------
+    art : dict
+        The result objects of :func:`compute`; reads ``art["case1"]`` and ``art["case3"]``.
+    out_dir : str or pathlib.Path
+        The report directory (already written by :meth:`HTMLReport.write`).
+    """
     rdir = Path(out_dir) / "results"
     rdir.mkdir(exist_ok=True)
     for case in ("case1", "case3"):
         for lab, r in art[case].items():
             r.save(rdir / f"{case}_{lab}.npz")
-    return page
 
 
 def _preload(short):
