@@ -219,8 +219,8 @@ def crane_native_scaling(settings):
         row = {"case": f"native coupled step, thesis frame x{refine}", "dofs": fem.n_free, "steps": steps}
         if fem.n_free <= 1300:
             ref = FECrane(fem, CRANE, DT, solver="auto" if fem.n_free <= 600 else "dense")
-            t_nat, t_ref = paired_times(run_native, lambda: ref.run(Initial(x_T=X0), t_end, inputs=DRIVE), reps)
-            row.update(time_s=t_nat, baseline="legacy NumPy loop (dense inverse / SuperLU)", baseline_time_s=t_ref)
+            pt = paired_times(run_native, lambda: ref.run(Initial(x_T=X0), t_end, inputs=DRIVE), reps)
+            row.update(**pt.row(), baseline="legacy NumPy loop (dense inverse / SuperLU)")
         else:
             row.update(time_s=median_time(run_native, reps))
         z = "Z_e kept" if sim.sim.nm.Z is not None else "no Z_e (second solve, selected inverse)"

@@ -4,7 +4,8 @@ Both sides evaluate the same Mamdani inference (Table 6.2 corrected, min/max, ce
 201-point universe). The gantryctl side is a controller call ``u = c(t, y)`` (clip, table
 lookup, scale, saturate); the baseline is one ``ControlSystemSimulation.compute()`` per
 fuzzy controller with a new input (cache off), i.e. two for the combined controller.
-Also reported: the vectorised exact inference per point and the table build time.
+Also reported: the vectorised exact inference per point and the table build time. Each
+round runs the three gantryctl sides and then scikit-fuzzy (``paired_many``).
 
 ``python -m benchmarks --only fuzzy`` (registered below; nothing else to edit) or
 ``python -m benchmarks.fuzzy`` for the dict of :func:`run`.
@@ -26,18 +27,22 @@ from gantryctl.controllers.fuzzy import (FuzzyCraneController, FuzzyInputClipped
                                          FuzzyPositionController, MamdaniPD, antisway_design,
                                          position_design)
 
-from .run import register  # noqa: E402
+from .run import Paired, paired_many, register  # noqa: E402
 
 
-def _per_call(fn, args, repeats):
-    """Median over ``repeats`` of the mean time [s] of ``fn(*a)`` over the argument list."""
-    samples = []
-    for _ in range(max(int(repeats), 1)):
-        t0 = time.perf_counter()
+def _loop(fn, args):
+    """A zero-argument callable running ``fn(*a)`` over the argument list."""
+
+    def go():
         for a in args:
             fn(*a)
-        samples.append((time.perf_counter() - t0) / len(args))
-    return float(np.median(samples))
+
+    return go
+
+
+def _scaled(pt, ka, kb):
+    """``pt`` with its two sides' times multiplied by ``ka`` and ``kb`` (per call, x2, ...)."""
+    return Paired([ka * t for t in pt.a], [kb * t for t in pt.b])
 
 
 def run(repeats=5, quick=False):
@@ -46,7 +51,8 @@ def run(repeats=5, quick=False):
     Parameters
     ----------
     repeats : int, optional
-        Timed repetitions; medians are reported.
+        Timed rounds (controllers, exact inference, then scikit-fuzzy, alternated);
+        medians and per-round ratios are reported.
     quick : bool, optional
         Fewer scikit-fuzzy calls.
 
@@ -54,7 +60,9 @@ def run(repeats=5, quick=False):
     -------
     dict
         ``position_call_s``, ``crane_call_s``, ``exact_infer_per_point_s``,
-        ``table_build_s``, ``skfuzzy_compute_s`` (one call) and the speed-ups.
+        ``table_build_s``, ``skfuzzy_compute_s`` (one call), the speed-ups (medians of
+        the per-round ratios) and ``paired``: per side, the harness row keys of
+        :meth:`Paired.row` (per-call times).
     """
     from skfuzzy import control as ctrl
 
@@ -75,29 +83,31 @@ def run(repeats=5, quick=False):
         return sim.output["u"]
 
     pts = [tuple(p) for p in rng.uniform(-1.0, 1.0, (n_sk, 2))]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        t_sk = _per_call(sk, pts, max(1, repeats // 2))
-
     pos = FuzzyPositionController(1.0, 0.005)
     crane = FuzzyCraneController(1.0, 0.005, u_max=400.0)
     ys = [(0.0, np.array([x, v, th, om])) for x, v, th, om in rng.uniform([-1, -2, -0.2, -1], [2, 2, 0.2, 1], (2000, 4))]
     ys2 = [(t, y[:2]) for t, y in ys]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FuzzyInputClipped)
-        t_pos = _per_call(pos, ys2, repeats)
-        t_crane = _per_call(crane, ys, repeats)
     E = rng.uniform(-1, 1, 20000)
     D = rng.uniform(-1, 1, 20000)
-    eng.infer(E[:100], D[:100])
-    t1 = time.perf_counter()
-    eng.infer(E, D)
-    t_inf = (time.perf_counter() - t1) / E.size
+    # each round: the two controllers over 2000 states, the exact inference over 20k points,
+    # then scikit-fuzzy over its points (A1 A2 A3 B, ...); per-call times, ratios per round
+    fns = {"position": _loop(pos, ys2), "crane": _loop(crane, ys), "infer": lambda: eng.infer(E, D)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", FuzzyInputClipped)
+        for f in fns.values():  # warm (untimed)
+            f()
+        _loop(sk, pts[:5])()
+        pt = paired_many(fns, _loop(sk, pts), max(int(repeats), 1), warmup=0)
+    pairs = {"position": _scaled(pt["position"], 1.0 / len(ys2), 1.0 / n_sk),
+             "crane": _scaled(pt["crane"], 1.0 / len(ys), 2.0 / n_sk),  # two compute() per crane call
+             "infer": _scaled(pt["infer"], 1.0 / E.size, 1.0 / n_sk)}
     return {
-        "skfuzzy_compute_s": t_sk, "position_call_s": t_pos, "crane_call_s": t_crane,
-        "exact_infer_per_point_s": t_inf, "table_build_s": table_build,
-        "position_speedup": t_sk / t_pos, "crane_speedup": 2.0 * t_sk / t_crane,
-        "infer_speedup": t_sk / t_inf,
+        "skfuzzy_compute_s": pairs["position"][1], "position_call_s": pairs["position"][0],
+        "crane_call_s": pairs["crane"][0], "exact_infer_per_point_s": pairs["infer"][0],
+        "table_build_s": table_build, "position_speedup": pairs["position"].speedup_median,
+        "crane_speedup": pairs["crane"].speedup_median, "infer_speedup": pairs["infer"].speedup_median,
+        "paired": {k: v.row() for k, v in pairs.items()},
     }
 
 
@@ -106,13 +116,12 @@ def fuzzy_bench(settings):
     """Rows: position and combined controller calls, vectorised exact inference per point."""
     r = run(repeats=settings.repeats, quick=settings.quick)
     base = "scikit-fuzzy compute()"
+    p = r["paired"]
     return [
-        {"case": "position controller call", "time_s": r["position_call_s"], "baseline": base,
-         "baseline_time_s": r["skfuzzy_compute_s"], "notes": "table lookup, 201x201"},
-        {"case": "crane controller call (2 FLCs)", "time_s": r["crane_call_s"], "baseline": base + " x2",
-         "baseline_time_s": 2.0 * r["skfuzzy_compute_s"], "notes": "position + anti-sway, saturated"},
-        {"case": "exact inference per point", "time_s": r["exact_infer_per_point_s"], "baseline": base,
-         "baseline_time_s": r["skfuzzy_compute_s"],
+        {"case": "position controller call", **p["position"], "baseline": base, "notes": "table lookup, 201x201"},
+        {"case": "crane controller call (2 FLCs)", **p["crane"], "baseline": base + " x2",
+         "notes": "position + anti-sway, saturated"},
+        {"case": "exact inference per point", **p["infer"], "baseline": base,
          "notes": f"vectorised, 20k points; table build {r['table_build_s']:.2f} s"},
     ]
 

@@ -37,6 +37,6 @@ def guards(settings):
         check_swing_step(crane, 0.005, ini.theta, ini.phi)
         check_result(res)
 
-    t_g, t_run = paired_times(guards_only, lambda: sim.run(ini, t_end, inputs=drive), settings.repeats)
-    return [{"case": f"guards vs case III full FE, {t_end:g} s", "time_s": t_g, "baseline": "the guarded run",
-             "baseline_time_s": t_run, "notes": f"guards = {100 * t_g / t_run:.2f} % of the run"}]
+    pt = paired_times(guards_only, lambda: sim.run(ini, t_end, inputs=drive), settings.repeats)
+    return [{"case": f"guards vs case III full FE, {t_end:g} s", **pt.row(), "baseline": "the guarded run",
+             "notes": f"guards = {100 / pt.speedup_median:.2f} % of the run"}]

@@ -6,13 +6,16 @@ states), ``Ts = 0.1 s``, horizon 20 steps, ``|a_x| <= 1 m/s^2``, ``|x_T_dot| <= 
 m/s``. gantryctl: the median DAQP solve per step along a closed-loop 2 m transfer (the
 full ``solve`` call from Python, warm-started). Baseline: ``control.optimal.solve_ocp`` on
 the same discrete problem (same cost, terminal weight and constraints, SLSQP) from the
-same states; its first input is checked against ours. Also reported: the production
-setting (horizon 40 = two swing periods) and the generated-C MPC step (fixed-iteration
-interior point, ctypes call).
+same states; its first input is checked against ours. The two alternate (``paired_times``):
+one closed-loop pass of ours (its median per-step solve is that pair's figure), then one
+``solve_ocp`` from a state along the transfer; ~0.5 s a call, so 3 pairs (quick 2). Also
+reported: the production setting (horizon 40 = two swing periods) and the generated-C MPC
+step (fixed-iteration interior point, ctypes call).
 
 ``c_lqr_step``: the generated C of ``u = -K (x - x_ref)`` for the 8-state plant, timed in
 a C loop (``clock_gettime``, 10^6 calls) compiled with ``gcc -O2`` in a temporary
-directory, and through ctypes. Target < 10 us.
+directory, alternated with the NumPy expression (one program run, then 20 000 NumPy
+evaluations; 5 pairs, quick 3), and through ctypes. Target < 10 us.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run import Settings, register
+from .run import Paired, Settings, paired_times, register
 
 _N_MODES = 2
 
@@ -61,13 +64,17 @@ def _mpc_rows(settings):
     Ts, N = 0.1, 20
     m = LinearMPC(sys, Ts, N * Ts, target=2.0, u_max=1.0, v_max=0.5)  # deviations from op: target 2 m away
     xs = _closed_loop_states(m, np.zeros(sys.nstates), 60)
-    m.reset()
-    times = []
-    for x in xs:
-        t0 = time.perf_counter()
-        m.solve(x)
-        times.append(time.perf_counter() - t0)
-    t_ours = statistics.median(times)
+    per_step = []  # per pass: the median solve time per step along the closed-loop transfer
+
+    def ours():
+        m.reset()
+        times = []
+        for x in xs:
+            t0 = time.perf_counter()
+            m.solve(x)
+            times.append(time.perf_counter() - t0)
+        per_step.append(statistics.median(times))
+
     # baseline: python-control on the same discrete problem
     sysd = control.ss(m.Ad, m.Bd, np.eye(m.nx), np.zeros((m.nx, 1)), dt=Ts)
     cost = opt.quadratic_cost(sysd, m.Q, m.R, x0=m.x_ss, u0=m.u_ss)
@@ -76,16 +83,22 @@ def _mpc_rows(settings):
     lo, hi = -np.inf * np.ones(m.nx), np.inf * np.ones(m.nx)
     lo[iv], hi[iv] = -0.5, 0.5
     cons = [opt.input_range_constraint(sysd, [-1.0], [1.0]), opt.state_range_constraint(sysd, lo, hi)]
-    n_ref = 2 if settings.quick else 4
-    ref_times, errs = [], []
-    for x in xs[::max(1, len(xs) // n_ref)][:n_ref]:
-        t0 = time.perf_counter()
+    n_ref = 2 if settings.quick else 3  # solve_ocp takes ~0.5 s: few pairs
+    ref_states = xs[::max(1, len(xs) // n_ref)][:n_ref]
+    firsts = []  # (state, first input of solve_ocp)
+
+    def ref():
+        x = ref_states[len(firsts) % len(ref_states)]
         res = opt.solve_ocp(sysd, np.arange(N + 1) * Ts, x, cost, cons, terminal_cost=term, print_summary=False)
-        ref_times.append(time.perf_counter() - t0)
-        errs.append(abs(res.inputs[0, 0] - m.solve(x).u[0]))
-    t_ref = statistics.median(ref_times)
-    rows = [{"case": f"linear MPC step, {m.nx} states, N={N} (DAQP)", "dofs": m.nx, "time_s": t_ours,
-             "baseline": "control.optimal.solve_ocp (SLSQP)", "baseline_time_s": t_ref,
+        firsts.append((x, res.inputs[0, 0]))
+
+    # one closed-loop pass, then one solve_ocp from a state along it (A B A B ...);
+    # gantryctl's side of each pair is that pass's median per-step solve time
+    pt = paired_times(ours, ref, n_ref, warmup=1)
+    pt = Paired(per_step[-len(pt.b):], pt.b)
+    errs = [abs(u - m.solve(x).u[0]) for x, u in firsts]
+    rows = [{"case": f"linear MPC step, {m.nx} states, N={N} (DAQP)", "dofs": m.nx, **pt.row(),
+             "baseline": "control.optimal.solve_ocp (SLSQP)",
              "notes": f"first input agrees to {max(errs):.1e} m/s^2"}]
     # production setting: two swing periods
     m40 = LinearMPC(sys, Ts, 4.0, target=2.0, u_max=1.0, v_max=0.5)
@@ -157,22 +170,29 @@ def _c_lqr_rows(settings):
         exe = d / "bench"
         subprocess.run(["gcc", "-O2", "-o", str(exe), str(main), str(code.c_file), "-lm"], check=True,
                        capture_output=True)
-        per_call = [float(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()[0])
-                    for _ in range(3 if settings.quick else 5)]
         so = cg.compile_shared(code, d / "so")
         f = cg.CFunction(so, "lqrb_step", [nx, nx], [1])
         x, xr = np.linspace(0, 1, nx), np.zeros(nx)
         n = 2000 if settings.quick else 20000
+        per_call = []  # the C loop's own clock, per call
+
+        def c_loop():
+            per_call.append(float(subprocess.run([str(exe)], check=True, capture_output=True,
+                                                 text=True).stdout.split()[0]))
+
+        def numpy_loop():
+            for _ in range(n):
+                -K @ (x - xr)
+
+        # the C loop (one run of the program, 1e6 calls) and n numpy evaluations, alternated
+        pt = paired_times(c_loop, numpy_loop, 3 if settings.quick else 5, warmup=1)
+        pt = Paired(per_call[-len(pt.b):], [t / n for t in pt.b])
         t0 = time.perf_counter()
         for _ in range(n):
             f(x, xr)
         t_ctypes = (time.perf_counter() - t0) / n
-        t0 = time.perf_counter()
-        for _ in range(n):
-            -K @ (x - xr)
-        t_np = (time.perf_counter() - t0) / n
-    return [{"case": f"generated C LQR step, {nx} states (C loop)", "dofs": nx, "time_s": statistics.median(per_call),
-             "baseline": "numpy -K @ (x - x_ref)", "baseline_time_s": t_np, "notes": "gcc -O2, 1e6 calls"},
+    return [{"case": f"generated C LQR step, {nx} states (C loop)", "dofs": nx, **pt.row(),
+             "baseline": "numpy -K @ (x - x_ref)", "notes": "gcc -O2, 1e6 calls"},
             {"case": f"generated C LQR step, {nx} states (ctypes)", "dofs": nx, "time_s": t_ctypes,
              "notes": "includes the ctypes call and copies"}]
 

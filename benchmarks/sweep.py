@@ -17,13 +17,15 @@ Four measurements, reported as harness rows:
    run is timed inside the worker (:func:`gantryctl.sweep.execute_run`: wall ``seconds``
    and the worker thread's ``cpu_seconds``); runs are paired by run key. The CPU time is
    what is left when other processes share the cores.
-2. **Scheduling overhead per task**: the round trip of a no-op task (one in flight) and
-   the cost per task of 400 no-op tasks submitted at once, on both executors; and, from
-   the full sweeps of 3, wall time x workers / runs minus the compute time per run.
+2. **Scheduling overhead per task**: the round trip of a no-op task (one in flight; both
+   executors up side by side, round trips alternated) and the cost per task of 400 no-op
+   tasks submitted at once, on both executors; and, from the full sweeps of 3, wall time
+   x workers / runs minus the compute time per run.
 3. **2 workers vs 1**: the whole sweep (``n_runs``, 1000 by default) through
-   :func:`gantryctl.sweep.run_sweep` serially in this process, on 2 local processes and
-   on the 2-worker LocalCluster (start-up included), each into a fresh output directory;
-   the three tables must agree (checked).
+   :func:`gantryctl.sweep.run_sweep` on 2 local processes, on the 2-worker LocalCluster
+   (start-up included) and serially in this process, in turn for 3 rounds, each into a
+   fresh output directory; the speed-ups are the per-round ratios, and every table must
+   agree with the first serial one (checked).
 
 ``python -m benchmarks --only sweep`` runs it through the harness (``--quick``: 40 runs
 and shorter alternation); ``python -m benchmarks.sweep [N]`` runs it alone and prints
@@ -43,7 +45,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from .run import Paired, register  # noqa: E402
+from .run import Paired, paired_many, paired_times, register  # noqa: E402
 
 SWEEP_FILE = Path(__file__).resolve().parent.parent / "sweeps" / "pd_transfer_reduced.toml"
 
@@ -248,41 +250,50 @@ def _loop_args(a):
 def scheduling_overhead(workers=2, n_latency=60, n_burst=400):
     """No-op tasks (``int``) on the local process pool and on the LocalCluster.
 
+    Both executors stay up side by side; the round trips alternate (Dask, local, Dask,
+    local, ...: :func:`paired_times`), then each runs the burst.
+
     Parameters
     ----------
     workers : int
         Processes / Dask workers.
     n_latency : int
-        Sequential round trips (one task in flight).
+        Round-trip pairs (one task in flight).
     n_burst : int
         No-op tasks submitted at once.
 
     Returns
     -------
     dict
-        Per executor: ``round_trip_s`` (median), ``per_task_burst_s`` (wall / tasks) [s].
+        Per executor: ``round_trip_s`` (median), ``per_task_burst_s`` (wall / tasks) [s];
+        ``round_trip``: :class:`Paired` (a = Dask, b = local).
     """
-    out = {}
-    for make in (lambda: _Pool(workers), lambda: _Dask(workers)):
-        s = make()
-        try:
+    sides = []
+    try:
+        sides.append(_Pool(workers))
+        sides.append(_Dask(workers))
+        for s in sides:
             s.map(int, range(4 * workers))  # workers up and connected
-            rt = []
-            for i in range(n_latency):
-                t0 = time.perf_counter()
-                s.map(int, [i])
-                rt.append(time.perf_counter() - t0)
+        pool, dask = sides
+        pt = paired_times(lambda: dask.map(int, [1]), lambda: pool.map(int, [1]), n_latency, warmup=2)
+        out = {"round_trip": pt}
+        for s in sides:
             t0 = time.perf_counter()
             s.map(int, range(n_burst))
-            burst = (time.perf_counter() - t0) / n_burst
-        finally:
+            out[s.name] = {"per_task_burst_s": (time.perf_counter() - t0) / n_burst}
+    finally:
+        for s in sides:
             s.close()
-        out[s.name] = {"round_trip_s": statistics.median(rt), "per_task_burst_s": burst}
+    out["dask"]["round_trip_s"], out["processes"]["round_trip_s"] = pt
     return out
 
 
-def run(n_runs=1000, workers=2):
-    """Time the whole sweep on the three executors (serial, processes, Dask).
+def run(n_runs=1000, workers=2, rounds=3):
+    """Time the whole sweep on the three executors (serial, processes, Dask), alternated.
+
+    Each round runs the sweep on 2 local processes, on the 2-worker LocalCluster and
+    serially in this process (:func:`paired_many`), each into a fresh output directory,
+    after an untimed 4-run serial sweep (compiled code and caches built before round 1).
 
     Parameters
     ----------
@@ -290,43 +301,65 @@ def run(n_runs=1000, workers=2):
         Runs in the sweep (a multiple of 4).
     workers : int
         Local processes and Dask workers.
+    rounds : int
+        Rounds (each executor runs the whole sweep once per round).
 
     Returns
     -------
     dict
-        ``n_runs``, ``workers``, and per executor (``serial``, ``processes``, ``dask``):
-        ``wall_s`` [s], ``runs_per_s``, ``compute_per_run_s`` (mean in-worker wall time
-        [s]), ``compute_median_s``, ``cpu_median_s`` (worker-thread CPU [s]),
-        ``wall_per_run_s`` (wall time x workers / runs [s]), ``overhead_per_run_s``
-        (``wall_per_run_s - compute_per_run_s``), ``load`` (1-min load average before and
-        after); ``speedup_processes`` and ``speedup_dask`` against serial;
-        ``tables_identical`` (to 1e-6 relative) and ``tables_max_rel_diff``.
+        ``n_runs``, ``workers``, ``rounds``, and per executor (``serial``, ``processes``,
+        ``dask``), medians over the rounds: ``wall_s`` [s], ``runs_per_s``,
+        ``compute_per_run_s`` (mean in-worker wall time [s]), ``compute_median_s``,
+        ``cpu_median_s`` (worker-thread CPU [s]), ``wall_per_run_s`` (wall time x workers
+        / runs [s]), ``overhead_per_run_s`` (``wall_per_run_s - compute_per_run_s``),
+        ``failed`` (the most in a round), ``load`` (1-min load average before the first
+        and after the last round); ``paired``: per parallel executor a :class:`Paired`
+        against serial (a = it, b = serial); ``speedup_processes`` and ``speedup_dask``
+        (medians of the per-round ratios serial / it); ``tables_identical`` (every
+        round's table against the first serial one, to 1e-6 relative) and
+        ``tables_max_rel_diff``.
     """
     from gantryctl.sweep import run_sweep
 
     sweep = _sweep(n_runs)
-    out = {"n_runs": len(sweep.runs), "workers": workers}
-    tables = {}
+    out = {"n_runs": len(sweep.runs), "workers": workers, "rounds": rounds}
+    figs = {"serial": [], "processes": [], "dask": []}
+    tables = {k: [] for k in figs}
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        for name, kw in (("serial", {"workers": 1}), ("processes", {"workers": workers}),
-                         ("dask", {"dask": "local", "workers": workers})):
-            load0 = os.getloadavg()[0]
-            t0 = time.perf_counter()
-            res = run_sweep(sweep, Path(tmp) / name, progress=False, plots=False, **kw)
-            wall = time.perf_counter() - t0
+        def side(name, kw):
             nw = 1 if name == "serial" else workers
-            n = max(res.executed, 1)
-            compute = sum(res.run_seconds) / n
-            out[name] = {"wall_s": wall, "runs_per_s": res.executed / wall, "compute_per_run_s": compute,
-                         "compute_median_s": statistics.median(res.run_seconds),
-                         "cpu_median_s": statistics.median(res.run_cpu_seconds),
-                         "wall_per_run_s": wall * nw / n, "overhead_per_run_s": wall * nw / n - compute,
-                         "failed": res.failed, "load": [load0, os.getloadavg()[0]]}
-            tables[name] = res.table
-    out["speedup_processes"] = out["serial"]["wall_s"] / out["processes"]["wall_s"]
-    out["speedup_dask"] = out["serial"]["wall_s"] / out["dask"]["wall_s"]
-    out["tables_identical"] = all(_same(tables["serial"], tables[k]) for k in ("processes", "dask"))
-    out["tables_max_rel_diff"] = max(_rel_diff(tables["serial"], tables[k]) for k in ("processes", "dask"))
+
+            def go():
+                t0 = time.perf_counter()
+                res = run_sweep(sweep, Path(tmp) / f"{name}_{len(figs[name])}", progress=False, plots=False, **kw)
+                wall = time.perf_counter() - t0
+                n = max(res.executed, 1)
+                compute = sum(res.run_seconds) / n
+                figs[name].append({"wall_s": wall, "runs_per_s": res.executed / wall, "compute_per_run_s": compute,
+                                   "compute_median_s": statistics.median(res.run_seconds),
+                                   "cpu_median_s": statistics.median(res.run_cpu_seconds),
+                                   "wall_per_run_s": wall * nw / n, "overhead_per_run_s": wall * nw / n - compute,
+                                   "failed": res.failed})
+                tables[name].append(res.table)
+            return go
+
+        # untimed: a 4-run serial sweep builds the compiled code and caches the first round would pay
+        run_sweep(_sweep(4), Path(tmp) / "warm", progress=False, plots=False, workers=1)
+        pt = paired_many({"processes": side("processes", {"workers": workers}),
+                          "dask": side("dask", {"dask": "local", "workers": workers})},
+                         side("serial", {"workers": 1}), rounds, warmup=0)
+    for name, fs in figs.items():
+        out[name] = {k: (max(f[k] for f in fs) if k == "failed" else statistics.median(f[k] for f in fs))
+                     for k in fs[0]}
+        out[name]["load"] = [load0, os.getloadavg()[0]]
+    out["paired"] = pt
+    out["speedup_processes"] = pt["processes"].speedup_median
+    out["speedup_dask"] = pt["dask"].speedup_median
+    ref = tables["serial"][0]
+    others = [t for k in tables for t in tables[k]][1:]
+    out["tables_identical"] = all(_same(ref, t) for t in others)
+    out["tables_max_rel_diff"] = max((_rel_diff(ref, t) for t in others), default=0.0)
     return out
 
 
@@ -410,8 +443,8 @@ def sweep_executors(settings):
                               f"{1.0 / p.speedup_median:.3f} wall, {1.0 / c.speedup_median:.3f} CPU "
                               f"({len(p.ratios)} runs)"})
     ov = m["overhead"]
-    rows.append({"case": "no-op task, Dask LocalCluster (2 workers)", "time_s": ov["dask"]["round_trip_s"],
-                 "baseline": "no-op task, 2 local processes", "baseline_time_s": ov["processes"]["round_trip_s"],
+    rows.append({"case": "no-op task, Dask LocalCluster (2 workers)", **ov["round_trip"].row(),
+                 "baseline": "no-op task, 2 local processes",
                  "per_task_burst_s": ov["dask"]["per_task_burst_s"],
                  "baseline_per_task_burst_s": ov["processes"]["per_task_burst_s"],
                  "notes": f"round trip {ov['dask']['round_trip_s'] * 1e3:.2f} vs "
@@ -420,8 +453,8 @@ def sweep_executors(settings):
                           f"{ov['processes']['per_task_burst_s'] * 1e3:.2f} ms/task"})
     r = m["sweep"]
     for name in ("processes", "dask"):
-        rows.append({"case": f"sweep {r['n_runs']} runs, {name} x{r['workers']}", "time_s": r[name]["wall_s"],
-                     "baseline": "serial (1 worker)", "baseline_time_s": r["serial"]["wall_s"],
+        rows.append({"case": f"sweep {r['n_runs']} runs, {name} x{r['workers']}", **r["paired"][name].row(),
+                     "baseline": "serial (1 worker)",
                      "compute_per_run_s": r[name]["compute_per_run_s"], "wall_per_run_s": r[name]["wall_per_run_s"],
                      "cpu_median_s": r[name]["cpu_median_s"], "overhead_per_run_s": r[name]["overhead_per_run_s"],
                      "notes": f"{r[name]['wall_per_run_s'] * 1e3:.0f} ms/run x worker (serial "
