@@ -85,10 +85,10 @@ NATIVE_CHUNK = 1000
 #: Compiler flags of the compiled coupling passes (CasADi C; -O1 compiles these long
 #: straight-line functions in a fraction of -O2's time for the same speed).
 PASS_FLAGS = ("-O1", *_isa_flags(), "-ffp-contract=off")
-#: Flags of the rolled steps (:class:`NativeRoll`): -O2 runs the reduced plant's DOP853
-#: step 1.4x faster than -O1 for ~15 % more compile time (measured on the 20-mode plant),
-#: with the same numbers (no contraction).
-ROLL_FLAGS = ("-O2", *_isa_flags(), "-ffp-contract=off")
+#: Flags of the rolled steps (:class:`NativeRoll`): -O3 runs the reduced plant's DOP853
+#: step 1.5x faster than -O1 (-O2: 1.4x) for ~25 % more compile time (measured on the
+#: 20-mode plant, 3.6 s against 3.3 s at -O2), with the same numbers (no contraction).
+ROLL_FLAGS = ("-O3", *_isa_flags(), "-ffp-contract=off")
 
 def _native_pass(fun, enabled):
     """A :class:`~gantryctl.compiled.NativeVectorFunction` of ``fun`` built with :data:`PASS_FLAGS`."""
