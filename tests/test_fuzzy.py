@@ -344,3 +344,32 @@ def test_antisway_removes_swing_of_a_cart_pendulum():
     with pytest.warns(FuzzyInputClipped):  # the growing swing leaves the rate universe
         flipped = _closed_loop(lambda t, y: -c(t, y), A, B, [0, 0, 0.1, 0], [2, 3], 3.0, 0.005)
     assert np.abs(flipped[last, 2]).max() > 0.1
+
+
+def test_lookup_table_is_cached_on_disk_and_checked(tmp_path, monkeypatch):
+    """A second engine of the same design reads the table from the cache (bit-identical);
+    an unreadable or mis-sized cache file is ignored and the table rebuilt; another design
+    or size is another file; nothing is written to the working directory."""
+    import gantryctl.controllers.fuzzy as fz
+
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    design = position_design("corrected")
+    first = MamdaniPD(design, table_points=41)
+    tab = first.table.copy()
+    path = fz._table_file(first)
+    assert path.exists() and path.parent.parent == tmp_path / "cache"
+    built = []
+    real = fz.MamdaniPD._compute_table
+    monkeypatch.setattr(fz.MamdaniPD, "_compute_table", lambda self: built.append(1) or real(self))
+    second = MamdaniPD(design, table_points=41)
+    assert np.array_equal(second.table, tab) and not built  # read, not rebuilt
+    e, de = np.linspace(-0.9, 0.9, 7), np.linspace(0.8, -0.8, 7)
+    assert [second.lookup(a, b) for a, b in zip(e, de)] == [first.lookup(a, b) for a, b in zip(e, de)]
+    assert second._bound == first._bound and second._lipschitz == first._lipschitz
+    path.write_bytes(b"not an npz")
+    third = MamdaniPD(design, table_points=41)
+    assert np.array_equal(third.table, tab) and len(built) == 1  # rebuilt
+    assert fz._table_file(MamdaniPD(design, table_points=43)) != path
+    assert fz._table_file(MamdaniPD(position_design("thesis"), table_points=41)) != path
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]

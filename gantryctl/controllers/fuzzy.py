@@ -603,9 +603,18 @@ class MamdaniPD:
 
     # ---------------------------------------------------------------- lookup table
     def _build_table(self):
+        cached = _load_table(self)
+        if cached is not None:
+            self._set_table(*cached)
+            return
+        tab, use_main, centre_error = self._compute_table()
+        self._set_table(tab, use_main, centre_error)
+        _save_table(self, tab, use_main, centre_error)
+
+    def _compute_table(self):
+        """The table, the diagonal of each cell and the largest error at the cell centres."""
         n = self.table_points
         g = np.linspace(-1.0, 1.0, n)
-        h = g[1] - g[0]
         E, D = np.meshgrid(g, g, indexing="ij")
         tab = self.infer(E, D)
         c = 0.5 * (g[:-1] + g[1:])
@@ -618,12 +627,18 @@ class MamdaniPD:
         anti = 0.5 * (tab[1:, :-1] + tab[:-1, 1:])
         use_main = np.abs(main - centre) <= np.abs(anti - centre)
         err_centre = np.where(use_main, np.abs(main - centre), np.abs(anti - centre))
+        return tab, use_main, float(err_centre.max())
+
+    def _set_table(self, tab, use_main, centre_error):
+        """Install a table (computed or read from the cache) and its error bounds."""
+        g = np.linspace(-1.0, 1.0, self.table_points)
+        h = g[1] - g[0]  # as the table was built (not 2 / (n - 1): one ulp matters to the lookup)
         self._table = tab
         self._use_main = use_main
         self._rows = tab.tolist()
         self._diag = use_main.tolist()
         self._inv_h = 1.0 / h
-        self._centre_error = float(err_centre.max())
+        self._centre_error = float(centre_error)
         # a Lipschitz bound for the cells whose kink is not on a diagonal: linear
         # interpolation on a triangle is a convex combination of its corner values, each
         # within L_e dx + L_de dy of the true value
@@ -756,6 +771,45 @@ class MamdaniPD:
         rules = [ctrl.Rule(e[SET_NAMES[i]] & de[SET_NAMES[j]], out[d.rules[i][j]], and_func=and_func)
                  for i in range(5) for j in range(5)]
         return ctrl.ControlSystem(rules)
+
+
+def _table_file(engine):
+    """Cache file of an engine's lookup table: keyed by the design's parameters, the table
+    size and this module's source (a change of the inference code invalidates it)."""
+    import hashlib
+    from pathlib import Path
+
+    from ..compiled import cache_dir
+    from ..result import params_hash
+
+    src = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    key = hashlib.sha256(f"{params_hash(engine.design)}:{engine.table_points}:{src}".encode()).hexdigest()[:20]
+    return cache_dir().parent / "fuzzy" / f"table_{key}.npz"
+
+
+def _load_table(engine):
+    """The cached ``(table, use_main, centre_error)`` of ``engine``, or None (missing or unreadable)."""
+    try:
+        with np.load(_table_file(engine)) as z:
+            tab, use_main, err = z["table"], z["use_main"], float(z["centre_error"])
+    except (OSError, KeyError, ValueError):
+        return None
+    n = engine.table_points
+    if tab.shape != (n, n) or use_main.shape != (n - 1, n - 1) or not np.isfinite(tab).all():
+        return None
+    return tab, use_main, err
+
+
+def _save_table(engine, tab, use_main, centre_error):
+    """Write the table atomically into the cache (a failure to write only costs the next build)."""
+    from ..result import save_arrays
+
+    try:
+        path = _table_file(engine)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_arrays(path, {"table": tab, "use_main": use_main, "centre_error": np.array(centre_error)})
+    except OSError:
+        pass
 
 
 @functools.lru_cache(maxsize=32)
