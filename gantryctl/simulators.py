@@ -394,6 +394,10 @@ class Simulator(abc.ABC):
     def _info(self):
         return {}
 
+class _RolledSimulator(Simulator):
+    """A simulator whose steps are one compiled step Function rolled over many steps: the
+    rigid and the reduced crane (the full-FE crane has its own native loop)."""
+
     def _first_off_beam(self, X):
         """Index of the first state in ``X`` (rows) with the trolley off the top beam, or None."""
         L = self.length
@@ -425,13 +429,17 @@ class Simulator(abc.ABC):
             self._nroll = nr = nr if nr and nr.native else False
         return nr or None
 
+    @abc.abstractmethod
     def _structure(self):
         """What the compiled step depends on besides its parameters (a hashable tuple)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _roll_step(self):
         """The one-step Function ``(x, c, h, pv) -> x_next`` the rolled steps repeat."""
-        raise NotImplementedError
+
+    @abc.abstractmethod
+    def _param_vector(self):
+        """The numbers of ``pv``: crane (and modal) parameters, then the finite drive limits."""
 
     def _roll_params(self):
         """The parameter vector ``pv`` of :meth:`_roll_step` (cached)."""
@@ -650,7 +658,7 @@ def _stage_values(fn, t0, n, h):
 # ----------------------------------------------------------------------------------------
 # rigid crane
 # ----------------------------------------------------------------------------------------
-class RigidCrane(Simulator):
+class RigidCrane(_RolledSimulator):
     """Trolley and (rigid or elastic) spherical pendulum on a rigid frame.
 
     Parameters
@@ -910,7 +918,7 @@ def crane_state(names, crane, initial: Initial, rigid_cable):
 # ----------------------------------------------------------------------------------------
 # reduced plant
 # ----------------------------------------------------------------------------------------
-class ReducedCrane(Simulator):
+class ReducedCrane(_RolledSimulator):
     """The crane on the modally reduced frame (:class:`~gantryctl.reduce.ReducedPlant`).
 
     Parameters

@@ -232,9 +232,11 @@ def test_no_compiler_or_a_failing_one_falls_back_to_the_interpreter(tmp_path, mo
     assert compiled.native(f) is f
     np.testing.assert_allclose(compiled.native_vector(f)(v), np.asarray(f(v)).ravel())
     monkeypatch.delenv("GANTRYCTL_NO_COMPILE")
-    monkeypatch.setenv("GANTRYCTL_CC", "false")  # found on PATH, always fails
-    if compiled._compiler() is None:
-        pytest.skip("no 'false' on PATH")
+    failing = tmp_path / "failing-cc"  # a compiler that is found and always fails
+    failing.write_text("#!/bin/sh\nexit 1\n")
+    failing.chmod(0o755)
+    monkeypatch.setenv("GANTRYCTL_CC", str(failing))
+    assert compiled._compiler() == str(failing)
     g = _fun(c=8.0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

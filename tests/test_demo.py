@@ -16,57 +16,16 @@ import os
 import subprocess
 import sys
 import types
-from html.parser import HTMLParser
 
 import pytest
+
+from html_page import Page
 
 from gantryctl import __version__
 from gantryctl.cli import main
 from gantryctl.commands.demo import text_summary
 from gantryctl.report import format_number
 from gantryctl.result import SimulationResult
-
-
-class _Page(HTMLParser):
-    """Images, tables (by id, as lists of cell rows) and JSON scripts of a page."""
-
-    def __init__(self):
-        super().__init__()
-        self.images, self.tables, self.scripts = [], {}, {}
-        self._table = self._row = self._cell = self._script = None
-
-    def handle_starttag(self, tag, attrs):
-        a = dict(attrs)
-        if tag == "img":
-            self.images.append(a)
-        elif tag == "table":
-            self._table = (a.get("id") or f"table{len(self.tables)}", [])
-        elif tag == "tr" and self._table is not None:
-            self._row = []
-        elif tag in ("td", "th") and self._row is not None:
-            self._cell = []
-        elif tag == "script" and a.get("type") == "application/json":
-            self._script = (a.get("id"), [])
-
-    def handle_data(self, data):
-        if self._cell is not None:
-            self._cell.append(data)
-        if self._script is not None:
-            self._script[1].append(data)
-
-    def handle_endtag(self, tag):
-        if tag in ("td", "th") and self._cell is not None:
-            self._row.append("".join(self._cell).strip())
-            self._cell = None
-        elif tag == "tr" and self._row is not None:
-            self._table[1].append(self._row)
-            self._row = None
-        elif tag == "table" and self._table is not None:
-            self.tables[self._table[0]] = self._table[1]
-            self._table = None
-        elif tag == "script" and self._script is not None:
-            self.scripts[self._script[0]] = json.loads("".join(self._script[1]))
-            self._script = None
 
 
 def _run(argv):
@@ -85,7 +44,7 @@ def demo(tmp_path_factory):
     assert p.returncode == 0, p.stderr
     out, err = p.stdout, p.stderr
     data = json.loads(out)
-    page = _Page()
+    page = Page()
     page.feed((d / "index.html").read_text(encoding="utf-8"))
     return d, data, page, err
 
@@ -214,7 +173,7 @@ def test_saved_runs_feed_gantryctl_report(demo, tmp_path):
                          "--target", "7.0"])
     assert rc == 0, err
     assert "odd.npz: written by gantryctl 0.0.1" in out and "odd.npz: model hash 000000000000 differs" in out
-    page = _Page()
+    page = Page()
     page.feed((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
     assert len(page.images) == 3 and {"runs", "metrics"} <= set(page.tables)
     assert [r[0] for r in page.tables["runs"][1:]] == ["case1_cable", "case1_frame", "case3_full"]

@@ -6,11 +6,12 @@ the figures on real runs.
 
 import base64
 import math
-from html.parser import HTMLParser
 
 import control
 import numpy as np
 import pytest
+
+from html_page import Page
 
 from gantryctl import __version__
 from gantryctl.analysis import dominant_frequencies, transfer_metrics
@@ -199,46 +200,6 @@ def test_crane_figure_panels_and_file(runs, tmp_path):
 
 
 # -- ``gantryctl report`` of the files ``gantryctl simulate --out`` writes (issue 11) -------
-class _Page(HTMLParser):
-    """Images (``<img>`` attributes), tables (by id, rows of cell texts) and notes of a page."""
-
-    def __init__(self, text):
-        super().__init__()
-        self.images, self.tables, self.notes = [], {}, []
-        self._table = self._row = self._cell = self._note = None
-        self.feed(text)
-
-    def handle_starttag(self, tag, attrs):
-        a = dict(attrs)
-        if tag == "img":
-            self.images.append(a)
-        elif tag == "table":
-            self._table = (a.get("id"), [])
-        elif tag == "tr" and self._table is not None:
-            self._row = []
-        elif tag in ("td", "th") and self._row is not None:
-            self._cell = []
-        elif tag == "p" and a.get("class") == "note":
-            self._note = []
-
-    def handle_data(self, data):
-        for buf in (self._cell, self._note):
-            if buf is not None:
-                buf.append(data)
-
-    def handle_endtag(self, tag):
-        if tag in ("td", "th") and self._cell is not None:
-            self._row.append("".join(self._cell).strip())
-            self._cell = None
-        elif tag == "tr" and self._row is not None:
-            self._table[1].append(self._row)
-            self._row = None
-        elif tag == "table" and self._table is not None:
-            self.tables[self._table[0]] = self._table[1]
-            self._table = None
-        elif tag == "p" and self._note is not None:
-            self.notes.append("".join(self._note))
-            self._note = None
 
 
 def _cli(capsys, *argv):
@@ -277,7 +238,7 @@ def test_report_reads_every_run_of_a_simulate_out_file(tmp_path, capsys, scenari
     argv = ["report", f, "-o", tmp_path / "rep"] + (["--target", "2.0"] if crane else [])
     rc, out, err = _cli(capsys, *argv)
     assert rc == 0, err
-    page = _Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
+    page = Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
     # one row per run, labelled, in file order, naming its file; the numbers are the file's
     rows = page.tables["runs"]
     assert rows[0][:2] == ["run", "file"] and [r[:2] for r in rows[1:]] == [[lab, f.name] for lab in labels]
@@ -355,7 +316,7 @@ def test_report_names_results_from_another_gantryctl_version(tmp_path, capsys):
     assert notes == [f"old.npz: written by gantryctl 0.0.1, this is {__version__}",
                      f"old.npz: model hash 000000000000 differs from now.npz's {h[:12]}",
                      f"old.npz: model file {mf} changed since the run (hash 000000000000, now {h[:12]})"]
-    page = _Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
+    page = Page((tmp_path / "rep" / "index.html").read_text(encoding="utf-8"))
     assert page.notes == notes
     # the same run labels in both files: the second file's runs are named by their file
     assert [r[0] for r in page.tables["runs"][1:]] == ["distance=3.0", "distance=6.0", "distance=12.0",
