@@ -476,6 +476,35 @@ def _generate(fun, tmp):
     return cg.generate(tmp + os.sep)  # the prefix is a folder: nothing in the working directory
 
 
+def load_function(path, name):
+    """Load a generated library and its Function ``name``, with the sizes of its work arrays.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        Shared library (from :func:`library`).
+    name : str
+        Name of the generated Function.
+
+    Returns
+    -------
+    dl : ctypes.CDLL
+        The library (keep it loaded while the function pointer is used).
+    f : ctypes function
+        The entry point ``f(arg, res, iw, w, mem) -> int``.
+    sizes : tuple of int
+        ``(n_arg, n_res, n_iw, n_w)``, each at least 1.
+    """
+    dl = ctypes.CDLL(str(path))
+    f = getattr(dl, name)
+    f.restype = ctypes.c_int
+    work = getattr(dl, f"{name}_work")
+    work.restype = ctypes.c_int
+    sz = [ctypes.c_longlong(0) for _ in range(4)]
+    work(*(ctypes.byref(x) for x in sz))
+    return dl, f, tuple(max(int(x.value), 1) for x in sz)
+
+
 class NativeVectorFunction:
     """Direct ctypes call of a compiled one-vector-in, one-vector-out CasADi Function.
 
@@ -523,15 +552,7 @@ class NativeVectorFunction:
             self._call = interp
             self._bound = True
             return interp()
-        name = self.fun.name()
-        self._lib = ctypes.CDLL(str(lib))
-        f = getattr(self._lib, name)
-        f.restype = ctypes.c_int
-        work = getattr(self._lib, f"{name}_work")
-        work.restype = ctypes.c_int
-        sz = [ctypes.c_longlong(0) for _ in range(4)]
-        work(*(ctypes.byref(x) for x in sz))
-        n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
+        self._lib, f, (n_arg, n_res, n_iw, n_w) = load_function(lib, self.fun.name())
         self._iw = np.zeros(n_iw, dtype=np.int64)
         self._w = np.zeros(n_w)
         self._arg = (ctypes.c_void_p * n_arg)()

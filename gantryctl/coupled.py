@@ -562,12 +562,7 @@ class NativeRoll:
         if path is None:
             self._tables = False
             return
-        dl = ctypes.CDLL(str(path))
-        f = getattr(dl, self.fun.name())
-        work = getattr(dl, f"{self.fun.name()}_work")
-        sz = [ctypes.c_longlong(0) for _ in range(4)]
-        work(*(ctypes.byref(x) for x in sz))
-        n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
+        dl, f, (n_arg, n_res, n_iw, n_w) = _compiled.load_function(path, self.fun.name())
         vin, out = np.zeros(self.nx + self.nc + 1), np.zeros(self.nx)
         argv, resv = (ctypes.c_void_p * n_arg)(), (ctypes.c_void_p * n_res)()
         argv[0], resv[0] = vin.ctypes.data, out.ctypes.data
@@ -1955,13 +1950,8 @@ class _NativeLoop:
         path = _compiled.library(fun, PASS_FLAGS).result()
         if path is None:
             raise OSError("no native pass")
-        dl = ctypes.CDLL(str(path))
+        dl, f, (n_arg, n_res, n_iw, n_w) = _compiled.load_function(path, fun.name())
         self._keep.append(dl)  # unloading the library would leave a dangling function pointer
-        f = getattr(dl, fun.name())
-        work = getattr(dl, f"{fun.name()}_work")
-        sz = [ctypes.c_longlong(0) for _ in range(4)]
-        work(*(ctypes.byref(x) for x in sz))
-        n_arg, n_res, n_iw, n_w = (max(int(x.value), 1) for x in sz)
         out = self._arr(np.zeros(fun.nnz_out(0)))
         argv = (ctypes.c_void_p * n_arg)()
         resv = (ctypes.c_void_p * n_res)()

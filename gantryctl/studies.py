@@ -409,14 +409,12 @@ def _run_jobs_parallel(jobs, workers, show, study_name):
         ``(run, seconds, note)`` of each job, in the order of ``jobs``.
     """
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     results = [None] * len(jobs)
     done = 0
     with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn")) as pool:
         futs = {pool.submit(_execute, j): i for i, j in enumerate(jobs)}
-        from concurrent.futures import as_completed
-
         for f in as_completed(futs):
             i = futs[f]
             results[i] = f.result()

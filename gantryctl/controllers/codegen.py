@@ -373,15 +373,10 @@ class CFunction:
     """
 
     def __init__(self, library, name, n_in, n_out):
-        self._lib = ctypes.CDLL(str(library))
+        from ..compiled import load_function
+
+        self._lib, self._f, (sz_arg, sz_res, sz_iw, sz_w) = load_function(library, name)
         self.name = name
-        ll = ctypes.c_longlong
-        self._f = getattr(self._lib, name)
-        self._f.restype = ctypes.c_int
-        work = getattr(self._lib, f"{name}_work")
-        sz = [ll(0) for _ in range(4)]
-        work(*[ctypes.byref(s) for s in sz])
-        sz_arg, sz_res, sz_iw, sz_w = (max(int(s.value), 1) for s in sz)
         self.n_in, self.n_out = tuple(int(n) for n in n_in), tuple(int(n) for n in n_out)
         self._in = [np.zeros(max(n, 1)) for n in self.n_in]
         self._out = [np.zeros(max(n, 1)) for n in self.n_out]
@@ -392,7 +387,7 @@ class CFunction:
             self._arg[i] = a.ctypes.data_as(dp)
         for i, a in enumerate(self._out):
             self._res[i] = a.ctypes.data_as(dp)
-        self._iw = (ll * sz_iw)()
+        self._iw = (ctypes.c_longlong * sz_iw)()
         self._w = (ctypes.c_double * sz_w)()
         co = getattr(self._lib, f"{name}_checkout", None)
         self._mem = int(co()) if co is not None else 0
