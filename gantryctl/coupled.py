@@ -735,7 +735,9 @@ def shared(key, build, *, per_thread=True):
     Parameters
     ----------
     key : hashable
-        The structure: which equations, which drive limits are finite, which method.
+        The structure: which equations (the model objects themselves, hashed by identity,
+        so a key never outlives or aliases its model), which drive limits are finite,
+        which method.
     build : callable
         ``build() -> object`` when the key is new.
     per_thread : bool, optional

@@ -420,7 +420,7 @@ class _Core:
                               f"gantry_reduced_{self.n}_{self.ne}_{method}")
             return roll if roll.native else False
 
-        return shared(("reduced_roll", id(self), method, int(substeps)), build) or None
+        return shared(("reduced_roll", self, method, int(substeps)), build) or None
 
     def contact_map(self):
         """Compiled ``contact`` over the rows of a state matrix (:class:`~gantryctl.coupled.NativeMap`)."""
@@ -431,7 +431,7 @@ class _Core:
             return NativeMap(ca.Function("reduced_contact", [x, p, h], [self.contact(x, p)]),
                              f"gantry_reduced_contact_{self.n}_{self.ne}")
 
-        return shared(("reduced_contact", id(self)), build)
+        return shared(("reduced_contact", self), build)
 
     def integrator_fixed_p(self, n_steps, substeps, jit, method, p):
         """``(x0, U, dt) -> X`` like :meth:`integrator` with the parameters ``p`` built in.

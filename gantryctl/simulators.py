@@ -761,7 +761,7 @@ class RigidCrane(_RolledSimulator):
 
     # -- compiled steps -------------------------------------------------------------------
     def _structure(self):
-        return ("rigid", id(self.model), self.drive.kind, drive_parameters(self.drive)[0])
+        return ("rigid", self.model, self.drive.kind, drive_parameters(self.drive)[0])
 
     def _param_vector(self):
         return np.concatenate([self.p, self.ps, drive_parameters(self.drive)[1]])
@@ -1059,7 +1059,7 @@ class ReducedCrane(_RolledSimulator):
         return self._step1
 
     def _structure(self):
-        return ("reduced", id(self.plant.core), self.method, self.drive.kind, drive_parameters(self.drive)[0])
+        return ("reduced", self.plant.core, self.method, self.drive.kind, drive_parameters(self.drive)[0])
 
     def _param_vector(self):
         return np.concatenate([self.plant.p, drive_parameters(self.drive)[1]])
