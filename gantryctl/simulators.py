@@ -286,7 +286,7 @@ class Simulator(abc.ABC):
             if k not in names:
                 raise GantryError("noise on a signal that is not measured", field="noise", value=k,
                                   expected="one of the sensors " + ", ".join(names))
-            sigma[names.index(k)] = check_positive_or_zero(f"noise.{k}", v)
+            sigma[names.index(k)] = check_nonnegative(f"noise.{k}", v)
         rng = np.random.default_rng(seed)
         if hasattr(controller, "reset"):
             controller.reset()
@@ -586,23 +586,6 @@ def _flat(parts):
         else:
             out.extend(np.ravel(v).tolist())
     return np.array(out, dtype=float)
-
-
-def check_positive_or_zero(name, value):
-    """A finite number >= 0 as float, or a GantryError naming ``name``.
-
-    Parameters
-    ----------
-    name : str
-        Field name.
-    value : object
-        Value.
-
-    Returns
-    -------
-    float
-    """
-    return check_nonnegative(name, value)
 
 
 def _positive_int(name, v):

@@ -417,12 +417,13 @@ def test_check_finite_accepts_real_scalars_and_returns_floats():
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), "0.5", [0.5]], ids=repr)
 def test_the_three_finite_number_checks_use_the_helper(value, frame):
     """FECrane.initial_state's u0, LinearMPC.set_target, NonlinearMPC.set_target and
-    simulators.check_positive_or_zero: the same message, naming field and value."""
+    the simulators' noise check (check_nonnegative): the same message, naming field and value."""
     from gantryctl.controllers.mpc import LinearMPC, NonlinearMPC
     from gantryctl.linearize import linearize, load_crane_params
     from gantryctl.params import Initial
     from gantryctl.reduce import ReducedPlant
-    from gantryctl.simulators import FECrane, check_positive_or_zero
+    from gantryctl.errors import check_nonnegative
+    from gantryctl.simulators import FECrane
 
     crane = load_crane_params(variant="chapter6")
     plant = ReducedPlant(None, crane, planar=True, rigid_cable=True, trolley="acceleration")
@@ -437,5 +438,5 @@ def test_the_three_finite_number_checks_use_the_helper(value, frame):
         assert ei.value.field == field and ei.value.message == words and ei.value.value is value
     assert lin.target == 1.0 and nl.target == 1.0  # a refused target leaves the controller as it was
     with pytest.raises(GantryError) as ei:
-        check_positive_or_zero("noise.x_T", value)
+        check_nonnegative("noise.x_T", value)
     assert ei.value.field == "noise.x_T" and ei.value.expected == ">= 0"
