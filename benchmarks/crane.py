@@ -230,19 +230,25 @@ def crane_native_scaling(settings):
     return rows
 
 
-@register("reduced_vs_scipy_compiled", "reduced 20-mode plant, 40 s: fixed-step native roll vs solve_ivp on the "
-                                       "same compiled equations")
+@register("reduced_vs_scipy_compiled", "reduced 20-mode plant, 40 s, at equal accuracy: fixed-step native roll vs "
+                                       "solve_ivp on the same compiled equations")
 def reduced_vs_scipy_compiled(settings):
-    """Rows: gantryctl's reduced plant (compiled step looped in C) vs the best SciPy run on
-    the *same* compiled right-hand side (a native ctypes call with the parameters built
-    in), at equal accuracy, timed alternately.
+    """Rows: the time to reach an accuracy, gantryctl's reduced plant (compiled step looped
+    in C) against the best SciPy run on the *same* compiled right-hand side (a native
+    ctypes call with the parameters built in), timed alternately.
 
     Case III driven by a force (``benchmarks.linearize._scenario("force")``): 20 modes,
     Rayleigh 0.5 %, Table 5.3 crane, 40 s. Accuracy: max relative error of theta and c_p
     vertical on a 0.04 s grid against DOP853 at rtol 1e-12 on the compiled equations.
-    SciPy: ``solve_ivp`` DOP853 and RK45 at rtol 1e-6 .. 1e-10 (atol = 1e-3 rtol); for each
-    gantryctl setting the fastest SciPy run whose error is at or below gantryctl's is the
-    baseline (none: reported).
+
+    A work-precision comparison: for each target accuracy, gantryctl's fastest setting
+    that reaches it (DOP853 or RK4 over a grid of steps) against SciPy's fastest
+    (``solve_ivp`` DOP853 or RK45 over rtol 1e-4 .. 1e-10, atol = 1e-3 rtol). The free
+    trolley and swing make the 40 s trajectory sensitive: a change at round-off moves it
+    by ~1e-6 (measured as the floor: the native roll against CasADi's JIT integrator of
+    the same step, another operation order, and SciPy rtol 1e-11 against the
+    reference). Targets are kept at 3x that floor or above, where an error is the
+    method's and not the round-off's.
     """
     import casadi as ca
     from scipy.integrate import solve_ivp
@@ -277,38 +283,55 @@ def reduced_vs_scipy_compiled(settings):
         sol = solve_ivp(f, (0.0, T), x0, method=method, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
         return sol.y.T, time.perf_counter() - t0, int(sol.nfev)
 
-    f(0.0, x0)
-    ref, t_ref, _ = scipy_run("DOP853", 1e-12)
-    scipy = []
-    for method in ("DOP853", "RK45"):
-        for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
-            X, t, nfev = scipy_run(method, rtol)
-            scipy.append((max(_errors(plant, X, ref)), t, f"{method} rtol {rtol:g} ({nfev} evals)", method, rtol))
-
     def inputs(dt):
         N = int(round(T / dt))
         U = np.zeros((3, N))
         U[0] = [u0(k * dt) for k in range(N)]
         return U
 
-    rows = []
-    for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.005)), ("rk4", (0.002, 0.001))):
+    f(0.0, x0)
+    ref, _, _ = scipy_run("DOP853", 1e-12)
+    # the floor: two orders of the same arithmetic, and SciPy one decade off the reference
+    dt_f = 0.0025
+    Uf = inputs(dt_f)
+    Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853").states.T[::int(round(grid / dt_f))]
+    Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True, native=False).states.T[::int(round(grid / dt_f))]
+    floor = max(max(_errors(plant, Xa, Xb)), max(_errors(plant, scipy_run("DOP853", 1e-11)[0], ref)))
+    scipy = []
+    for method in ("DOP853", "RK45"):
+        for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+            X, t, nfev = scipy_run(method, rtol)
+            scipy.append({"error": max(_errors(plant, X, ref)), "time": t, "method": method, "rtol": rtol,
+                          "label": f"{method} rtol {rtol:g} ({nfev} evals)"})
+    ours = []
+    for method, dts in (("dop853", (0.04, 0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
+                        ("rk4", (0.004, 0.002, 0.001))):
         for dt in dts:
             U = inputs(dt)
             plant.simulate(x0, U[:, :10], dt=dt, method=method)  # compile (cached on disk)
+            t0 = time.perf_counter()
             X = plant.simulate(x0, U, dt=dt, method=method).states.T[::int(round(grid / dt))]
+            t = time.perf_counter() - t0
             err = max(_errors(plant, X, ref))
-            ok = [s for s in scipy if s[0] <= err]
-            row = {"case": f"reduced {N_MODES} modes, {T:g} s, {method} dt={dt * 1e3:.3g} ms (native roll)",
-                   "dofs": nx, "error": err, "steps": U.shape[1]}
-            ours = (lambda U=U, dt=dt, method=method: plant.simulate(x0, U, dt=dt, method=method))
-            if ok:  # the fastest SciPy run this accurate, then timed alternately with ours
-                best = min(ok, key=lambda s: s[1])
-                pt = paired_times(ours, lambda b=best: scipy_run(b[3], b[4]), settings.repeats, warmup=0)
-                row.update(**pt.row(), baseline=f"solve_ivp {best[2]}, same compiled rhs", baseline_error=best[0],
-                           notes=f"error {err:.1e} vs SciPy {best[0]:.1e}")
-            else:
-                row["time_s"] = median_time(ours, settings.repeats)
-                row["notes"] = f"error {err:.1e}: no SciPy run (DOP853/RK45, rtol >= 1e-10) this accurate"
+            ours.append({"error": err if np.isfinite(err) else np.inf, "time": t, "method": method, "dt": dt,
+                         "U": U, "label": f"{method} dt={dt * 1e3:.3g} ms"})
+    rows = []
+    for target in (t for t in (1e-3, 1e-4, 1e-5, 1e-6) if t >= 3 * floor):
+        mine = [o for o in ours if o["error"] <= target]
+        theirs = [s for s in scipy if s["error"] <= target]
+        row = {"case": f"error <= {target:.0e}, reduced {N_MODES} modes, {T:g} s", "dofs": nx, "target": target,
+               "roundoff_floor": floor}
+        if not mine or not theirs:
+            row["notes"] = (f"{'gantryctl' if not mine else 'SciPy'} reaches no error <= {target:.0e} "
+                            f"(floor {floor:.1e})")
             rows.append(row)
+            continue
+        a, b = min(mine, key=lambda o: o["time"]), min(theirs, key=lambda s: s["time"])
+        pt = paired_times(lambda a=a: plant.simulate(x0, a["U"], dt=a["dt"], method=a["method"]),
+                          lambda b=b: scipy_run(b["method"], b["rtol"]), settings.repeats, warmup=0)
+        row.update(**pt.row(), steps=a["U"].shape[1], error=a["error"], baseline_error=b["error"],
+                   baseline=f"solve_ivp {b['label']}, same compiled rhs",
+                   notes=f"{a['label']} (native roll), error {a['error']:.1e} vs SciPy {b['error']:.1e}; "
+                         f"floor {floor:.1e}")
+        rows.append(row)
     return rows

@@ -31,7 +31,7 @@ import threading
 import casadi as ca
 import numpy as np
 
-from .eom import CRANE_PARAM_NAMES, CraneParams, build_crane_model, element_field, static_stretch
+from .eom import CRANE_PARAM_NAMES, CraneParams, build_crane_model, element_field, point_field, static_stretch
 from .basis import ModalBasis, _count, modal_basis  # noqa: F401 (modal_basis re-exported)
 from .coupled import crossing_time as one_crossing_rule, first_root
 from .errors import GantryError, SimulationError, check_positive
@@ -82,6 +82,8 @@ class _Core:
         self._integrators = {}
         self._funs = None
         self._build_element_functions()
+        if not self.rigid:
+            self._build_element_shapes()
 
     def _get(self, name):
         with self._lock:
@@ -143,9 +145,18 @@ class _Core:
         return 2 + len(_MOVING) * self.n
 
     def _rhs_elem_expr(self, x, u, p, g):
-        """``xdot`` and the contact outputs with the element under the trolley given by ``g``."""
+        """``xdot`` and the contact outputs with the element under the trolley given by ``g``.
+
+        The crane is evaluated on the contact point's motion (:func:`gantryctl.eom.point_field`):
+        displacement, slope and curvature of the support under the trolley and their rates,
+        ``(N, N', N'') Phi_e eta``. Its first three rows are then the contact force itself,
+        so the contact mass is the crane's own 3 x 3 block (``(m_T + m_p) I_3``) instead of
+        the element form's ``N^+ M N^+T`` with ``N^+ = (N N^T)^-1 N``: the same equations
+        (``tests/test_reduce.py`` checks them against eom's monolithic model to round-off)
+        in fewer than half the instructions.
+        """
         SX = ca.SX
-        em, n, n_c, n_q = self.em, self.n, self.n_c, self.n_q
+        n, n_c, n_q = self.n, self.n_c, self.n_q
         c, cd = x[:n_c], x[n_q:n_q + n_c]
         eta, etad = x[n_c:n_q], x[n_q + n_c:]
         pc, _, _, w2, cm = self._unpack(p)
@@ -156,25 +167,28 @@ class _Core:
             Pe[r, :] = Pm[i, :]
         z_m = cm * etad + w2 * eta
         d, dd = ca.mtimes(Pe, eta), ca.mtimes(Pe, etad)
-        pe = ca.vertcat(pc, x0, L)
-        qe, qde = ca.vertcat(d, c), ca.vertcat(dd, cd)
-        M = em.mass(qe, pe)
-        h = em.bias(qe, qde, pe)
-        B = em.input_map(qe, pe)
-        Q = ca.mtimes(B, u)
-        # contact-point projection of eom's frame rows: N^T (.) with N = d r_T / d d
-        d_s = SX.sym("d", 12)
-        rT_s, _ = em.positions(ca.vertcat(d_s, c), pe)
-        N = ca.jacobian(rT_s, d_s)  # 3 x 12, independent of d (the field is linear in d)
-        Npinv = ca.solve(ca.mtimes(N, N.T), N)  # (N N^T)^-1 N
-        F0 = ca.mtimes(Npinv, Q[:12] - h[:12])  # contact force on the frame, accelerations excluded
-        Mb = ca.mtimes([Npinv, M[:12, :12], Npinv.T])  # (m_T + m_p) I_3
-        X = ca.mtimes(Npinv, M[:12, 12:])  # 3 x n_c
-        G = ca.mtimes(N, Pe)  # 3 x n: mode translations at the trolley
+        x_T = c[0]
+        Ns = self._shapes(x_T, ca.vertcat(x0, L))  # N, N', N'' (3 x 12 each) at x_T
+
+        def point(v):
+            return ca.vertcat(*(ca.mtimes(D, v) for D in Ns))
+
+        pm = self.pm
+        qp, qdp = ca.vertcat(point(d), c), ca.vertcat(point(dd), cd)
+        pe = ca.vertcat(pc, x_T)  # x_bar = x_T: the crane sees the point's own motion
+        M = pm.mass(qp, pe)
+        h = pm.bias(qp, qdp, pe)
+        Q = ca.mtimes(pm.input_map(qp, pe), u)
+        # rows and columns 3..8 (slope, curvature) carry (x_T - x_bar) = 0: only the
+        # contact point's translation (rows 0..2) and the crane coordinates remain
+        F0 = Q[:3] - h[:3]  # contact force on the frame, accelerations excluded
+        Mb = M[:3, :3]
+        X = M[:3, 9:]
+        G = ca.mtimes(Ns[0], Pe)  # 3 x n: mode translations at the trolley
         W = ca.mtimes(G, G.T)
         Gz = ca.mtimes(G, z_m)
-        r_c = Q[12:] - h[12:]
-        Mcc = M[12:, 12:]
+        r_c = Q[9:] - h[9:]
+        Mcc = M[9:, 9:]
         if self.accel:
             free = list(range(1, n_c))
             a_x = u[0]
@@ -192,8 +206,18 @@ class _Core:
         F = F0 - ca.mtimes(Mb, bT) - ca.mtimes(X, cdd)  # contact force incl. the inertia of the contact point
         etadd = ca.mtimes(G.T, F) - z_m
         xdot = ca.vertcat(cd, etad, cdd, etadd)
-        rT, rp = em.positions(qe, pe)
+        rT, rp = self.em.positions(ca.vertcat(d, c), ca.vertcat(pc, x0, L))
         return xdot, ca.vertcat(rT - ca.vertcat(c[0], 0, 0), rp)
+
+    def _build_element_shapes(self):
+        """``pm`` (the crane on the point field) and ``_shapes(x_T, (x0, L)) -> (N, N', N'')``."""
+        em = self.em
+        self.pm = build_crane_model(point_field(), options=em.options)
+        zs, xs, pf = ca.SX.sym("zs", 12), ca.SX.sym("xs"), ca.SX.sym("pf", 2)
+        N = ca.jacobian(ca.vertcat(*em.field(xs, zs, pf)), zs)  # the field is linear in zs
+        dN = ca.reshape(ca.jacobian(ca.vec(N), xs), 3, 12)
+        ddN = ca.reshape(ca.jacobian(ca.vec(dN), xs), 3, 12)
+        self._shapes = ca.Function("shapes", [xs, pf], [N, dN, ddN])
 
     def _build(self):
         SX = ca.SX

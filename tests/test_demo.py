@@ -39,7 +39,7 @@ def _run(argv):
 def demo(tmp_path_factory):
     d = tmp_path_factory.mktemp("demo") / "gantryctl-report"
     # in its own process, as a user runs it (the benchmark's worker pool stays out of pytest)
-    p = subprocess.run([sys.executable, "-m", "gantryctl.cli", "demo", "--short", "--json", "--out", str(d)],
+    p = subprocess.run([sys.executable, "-m", "gantryctl.cli", "demo", "--short", "--svg", "--json", "--out", str(d)],
                        capture_output=True, text=True, timeout=600, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     assert p.returncode == 0, p.stderr
     out, err = p.stdout, p.stderr
@@ -71,7 +71,17 @@ def test_every_figure_is_an_embedded_png_and_also_a_file(demo):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     for n in names:
         assert (d / "figures" / f"{n}.png").stat().st_size > 20_000
-    assert not list((d / "figures").glob("*.svg"))  # --short: PNG only (gantryctl report writes SVG too)
+    # --svg: a vector copy of each figure beside its PNG (without it, PNG only)
+    assert sorted(p.stem for p in (d / "figures").glob("*.svg")) == sorted(names)
+    for n in names:
+        assert (d / "figures" / f"{n}.svg").read_text(encoding="utf-8").lstrip().startswith("<?xml")
+
+
+def test_demo_writes_svg_only_when_asked():
+    from gantryctl.cli import build_parser
+
+    parser = build_parser(only="demo")
+    assert parser.parse_args(["demo"]).svg is False and parser.parse_args(["demo", "--svg"]).svg is True
 
 
 def test_every_table_is_present_and_filled(demo):

@@ -46,7 +46,10 @@ def add_arguments(p):
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"report directory (default ./{DEFAULT_OUT}; created if needed)")
     p.add_argument("--short", "--quick", dest="short", action="store_true",
-                   help="short simulations, the benchmark on the rigid crane only, PNG only (tests, a first look)")
+                   help="short simulations, the benchmark on the rigid crane only (tests, a first look)")
+    p.add_argument("--svg", action="store_true",
+                   help="also write every figure as SVG beside its PNG (vector copies; about 60 %% more "
+                        "rendering). gantryctl report writes both")
     p.add_argument("--json", action="store_true", help="print the summary numbers as JSON instead of the text")
     p.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     p.add_argument("--workers", type=int, default=None, metavar="N",
@@ -181,6 +184,10 @@ class _Jobs:
     def __init__(self, workers, formats, dpi=100):
         self.formats, self.dpi = tuple(formats), int(dpi)
         self.n = int(workers)
+        try:
+            self.cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover - not on Linux
+            self.cores = os.cpu_count() or 1
         self.pool = None
         if self.n > 1 and "fork" in mp.get_all_start_methods():
             # forked after the heavy imports: the workers share them instead of repeating them
@@ -220,7 +227,12 @@ class _Jobs:
         self.images[name] = _render(*job)
 
     def work_until(self, futures):
-        """Render queued figures here until every one of ``futures`` is done.
+        """Wait until every one of ``futures`` is done, rendering queued figures here
+        only on a core that no worker uses.
+
+        The numbers wait for ``futures`` (the benchmark runs): a figure drawn here while
+        every core already has a worker's task would take CPU from them and delay the
+        numbers, so this process then just waits.
 
         Parameters
         ----------
@@ -230,7 +242,7 @@ class _Jobs:
         futures = list(futures)
         while not all(f.done() for f in futures):
             self._pump()
-            if self._pending:
+            if self._pending and sum(not f.done() for f in self._busy) < self.cores - 1:
                 self._render_one_here()
             else:
                 cf.wait([f for f in futures if not f.done()] + [f for f in self._busy if not f.done()],
@@ -648,17 +660,18 @@ def text_summary(data):
     return "\n".join(out)
 
 
-def build_report(data, art, out_dir, images=None):
+def build_report(data, art, out_dir, images=None, *, svg=False):
     """The HTML report of the demo: the tables from ``data``, the figures from ``art``.
 
     ``images`` (figure name -> format -> bytes, from :meth:`_Jobs.finish`) holds the
-    figures already rendered; by default they are drawn here from ``art``.
+    figures already rendered; by default they are drawn here from ``art``. ``svg``: the
+    page links an SVG copy of each figure (``--svg``).
     """
     from .. import report as rp
 
     if images is None:
-        images = _render_figures(art, data["short"])
-    rep = rp.HTMLReport(f"gantryctl demo: {data['model']}", svg=not data["short"],
+        images = _render_figures(art, svg)
+    rep = rp.HTMLReport(f"gantryctl demo: {data['model']}", svg=svg,
                         subtitle=f"gantryctl {data['gantryctl']}; "
                                  + ("short run (--short)" if data["short"] else "thesis durations")
                                  + "; SI units, x along the top beam, y up, z lateral")
@@ -674,7 +687,7 @@ def build_report(data, art, out_dir, images=None):
     return page
 
 
-def _render_figures(art, short):
+def _render_figures(art, svg):
     """Draw every figure of the report here, in this process.
 
     For callers without the demo's job queue (a report rebuilt from saved ``art``);
@@ -684,15 +697,15 @@ def _render_figures(art, short):
     ----------
     art : dict
         The result objects of :func:`compute`.
-    short : bool
-        A short run: PNG only (as ``--short``), else PNG and SVG.
+    svg : bool
+        PNG and SVG (``--svg``), else PNG only.
 
     Returns
     -------
     dict of str to dict
         Rendered images by figure name (format -> bytes).
     """
-    jobs = _Jobs(1, ("png",) if short else ("png", "svg"))
+    jobs = _Jobs(1, ("png", "svg") if svg else ("png",))
     for stage in _FIGURE_STAGES:
         jobs.figures(_figures_of(stage, art))
     return jobs.finish()
@@ -923,7 +936,7 @@ def run(args):
     try:
         prog.stage("0/6 loading")
         _preload(args.short)
-        jobs = _Jobs(workers if workers > 1 else 1, ("png",) if args.short else ("png", "svg"))
+        jobs = _Jobs(workers if workers > 1 else 1, ("png", "svg") if args.svg else ("png",))
         data, art = compute(args, prog, jobs)
         summary_s = round(time.perf_counter() - t0, 2)
         if not args.json:
@@ -936,7 +949,7 @@ def run(args):
         prog.stage("rendering the figures")
         images = jobs.finish()
         prog.stage("writing the report")
-        page = build_report(data, art, out, images)
+        page = build_report(data, art, out, images, svg=args.svg)
     finally:
         if jobs is not None:
             jobs.close()
