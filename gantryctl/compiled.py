@@ -73,9 +73,10 @@ __all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "func
            "compile_count", "run_compiler", "tiered", "TIER_MIN_INSTRUCTIONS", "UPGRADE_WAIT_S"]
 
 #: Functions with at least this many instructions are compiled at ``-O0`` first (see the
-#: module docstring); below it gcc takes well under a second at ``-O1`` (the demo's
-#: smallest coupling pass, 7.5k instructions: 0.9 s at -O1, 0.4 s at -O0).
-TIER_MIN_INSTRUCTIONS = 5000
+#: module docstring); below it the two levels cost about the same gcc time. The demo's
+#: smallest coupling pass (3.4k instructions) takes 0.34 s of CPU at -O1 against 0.14 s at
+#: -O0; its largest (13k) 1.8 s against 0.5 s.
+TIER_MIN_INSTRUCTIONS = 2000
 
 #: A detached ``-O1`` compile younger than this [s] is taken to be still running.
 _UPGRADE_STALE_S = 1800.0
@@ -286,9 +287,14 @@ def tiered(enabled=True, *, wait=True):
 UPGRADE_WAIT_S = 120
 
 
+def _tiering():
+    """True in a process that tiers (:func:`tiered`, and no ``GANTRYCTL_NO_TIER``)."""
+    return bool(_TIER["on"]) and not os.environ.get("GANTRYCTL_NO_TIER")
+
+
 def _quick_flags(fun, flags):
     """The first-tier flags for ``fun`` (``flags`` at ``-O0``), or None when it is not tiered."""
-    if os.environ.get("GANTRYCTL_NO_TIER") or not _TIER["on"]:
+    if not _tiering():
         return None
     if not any(f in ("-O1", "-O2", "-O3", "-Os") for f in flags):
         return None
@@ -411,7 +417,7 @@ def _compile(cc, src, lib, tmp, flags, name, then=None):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def library(fun: ca.Function, flags=("-O1",)):
+def library(fun: ca.Function, flags=("-O1",), *, defer=False):
     """Future of the cached shared library of ``fun`` (a path), compiling it if missing.
 
     A library already in :func:`cache_dir` gives a finished future at the cost of one
@@ -424,12 +430,19 @@ def library(fun: ca.Function, flags=("-O1",)):
         Function to compile.
     flags : sequence of str
         Compiler flags, e.g. ``("-O1",)``.
+    defer : bool, optional
+        In a :func:`tiered` process, a missing library is not compiled here at all: the
+        future resolves to None at once (the caller interprets ``fun``) and the library
+        is compiled at ``flags`` by the detached second tier, after this process, for
+        the next one. For small Functions whose interpreted evaluation costs this
+        process less than a compiler run and gives the same numbers (the rigid crane's
+        step: ~0.1 s interpreted against 0.3-0.9 s of gcc on a loaded 2-core machine).
 
     Returns
     -------
     concurrent.futures.Future
         Resolves to the library's :class:`~pathlib.Path`, or None when no compiler is
-        available or compiling failed.
+        available, compiling failed or was deferred.
     """
     flags = tuple(flags)
     done = _cf.Future()
@@ -445,6 +458,13 @@ def library(fun: ca.Function, flags=("-O1",)):
             return fut
         if lib.exists():
             done.set_result(lib)
+            return done
+        if defer and _tiering():
+            if not _upgrade_running(lib):
+                tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
+                _COUNT[0] += 1
+                _upgrade(cc, _generate(fun, tmp), lib, tmp, flags)
+            done.set_result(None)
             return done
         quick = _quick_flags(fun, flags)
         then = None

@@ -538,9 +538,14 @@ class NativeRoll:
         Name of the compiled Function (a C identifier).
     flags : sequence of str, optional
         Compiler flags (default :data:`ROLL_FLAGS`).
+    defer : bool, optional
+        In a tiered process (:func:`gantryctl.compiled.tiered`), a library missing from
+        the cache is compiled only after the process (``defer`` of
+        :func:`gantryctl.compiled.library`) and this roll interprets: for small steps
+        whose interpreted roll gives the same numbers.
     """
 
-    def __init__(self, step, name, flags=None):
+    def __init__(self, step, name, flags=None, defer=False):
         self.flags = ROLL_FLAGS if flags is None else tuple(flags)
         self.nx, self.nc = step.size1_in(0), step.size1_in(1)
         self.np = step.size1_in(3) if step.n_in() > 3 else 0
@@ -553,7 +558,7 @@ class NativeRoll:
             ins.append(ps)
         self.fun = ca.Function(name, ins, [step(*args)])
         self._lib = _kernel()
-        self._fut = _compiled.library(self.fun, self.flags) if self._lib is not None else None
+        self._fut = _compiled.library(self.fun, self.flags, defer=defer) if self._lib is not None else None
         self._tables = None
         self._p = None
 
@@ -685,16 +690,18 @@ class NativeMap:
         Name of the compiled Function (a C identifier).
     native : bool, optional
         False evaluates ``fun`` in CasADi's interpreter (``map``): the reference path.
+    defer : bool, optional
+        See :class:`NativeRoll`: a tiered process interprets instead of compiling.
     """
 
-    def __init__(self, fun, name, native=True):
+    def __init__(self, fun, name, native=True, defer=False):
         self.fun = fun
         self.n_out = fun.size1_out(0)
         self.roll = None
         if native:
             y, r, h = ca.MX.sym("y", self.n_out), ca.MX.sym("r", fun.size1_in(0)), ca.MX.sym("h")
             p = ca.MX.sym("p", fun.size1_in(1))
-            self.roll = NativeRoll(ca.Function(f"{name}_row", [y, r, h, p], [fun(r, p, h)]), name)
+            self.roll = NativeRoll(ca.Function(f"{name}_row", [y, r, h, p], [fun(r, p, h)]), name, defer=defer)
 
     def __call__(self, R, p, h=0.0):
         """Outputs of each row of ``R`` (shape ``(n, n_in)``): an array ``(n, n_out)``.
@@ -716,7 +723,7 @@ class NativeMap:
         n = R.shape[0]
         if n == 0:
             return np.zeros((0, self.n_out))
-        if self.roll is None:
+        if self.roll is None or not self.roll.native:
             return np.asarray(self.fun.map(n)(R.T, np.repeat(p[:, None], n, axis=1), h)).T.reshape(n, self.n_out)
         return np.array(self.roll(np.zeros(self.n_out), R.T, float(h), p))
 

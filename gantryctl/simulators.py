@@ -398,6 +398,12 @@ class _RolledSimulator(Simulator):
     """A simulator whose steps are one compiled step Function rolled over many steps: the
     rigid and the reduced crane (the full-FE crane has its own native loop)."""
 
+    #: A tiered process (``gantryctl demo`` on a fresh cache) interprets the step instead of
+    #: compiling it (the library is compiled after the process, see ``defer`` of
+    #: :func:`gantryctl.compiled.library`): only where the interpreted roll is cheap and
+    #: gives the compiled one's numbers bit for bit.
+    _defer_compile = False
+
     def _first_off_beam(self, X):
         """Index of the first state in ``X`` (rows) with the trolley off the top beam, or None."""
         L = self.length
@@ -425,7 +431,8 @@ class _RolledSimulator(Simulator):
             nr = False
             if self.compile:
                 nr = shared(("roll",) + self._structure(),
-                            lambda: NativeRoll(self._roll_step(), f"gantry_{self.kind}_step"))
+                            lambda: NativeRoll(self._roll_step(), f"gantry_{self.kind}_step",
+                                               defer=self._defer_compile))
             self._nroll = nr = nr if nr and nr.native else False
         return nr or None
 
@@ -664,6 +671,10 @@ class RigidCrane(_RolledSimulator):
     """
 
     kind = "rigid"
+    # its RK4 step has ~2600 SX instructions: a 15 s run interprets in ~0.1-0.3 s, bit
+    # for bit the compiled numbers (the same operations in the same order), against two
+    # gcc runs (step, post) per structure that a fresh demo would wait for
+    _defer_compile = True
 
     def __init__(self, crane, dt, *, drive=None, planar=False, rigid_cable=False, length=None, compile=True):
         if not isinstance(crane, CraneParams):
@@ -777,7 +788,8 @@ class RigidCrane(_RolledSimulator):
             u0 = drive_law(drive, r[cm.n_x], x[self._ixd], h, fmin=ca.fmin, fmax=ca.fmax)
             xd, fd = cm.rhs(x, ca.vertcat(u0, 0, 0), p, ps)
             out = ca.vertcat(xd[self._ixd], fd, u0, cm.total_energy(x, p, ps))
-            return NativeMap(ca.Function("rigid_post", [r, pv, h], [out]), "gantry_rigid_post", self.compile)
+            return NativeMap(ca.Function("rigid_post", [r, pv, h], [out]), "gantry_rigid_post", self.compile,
+                             defer=self._defer_compile)
 
         return shared(("post", self.compile) + self._structure(), build)
 

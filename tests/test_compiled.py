@@ -297,3 +297,27 @@ def test_the_detached_compile_waits_for_the_command_that_started_it(tmp_path):
     _wait_for_upgrades(tmp_path / "casadi")
     assert len(list((tmp_path / "casadi").glob("*.so"))) == 2
     assert (tmp_path / "casadi" / name).exists()
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_a_deferred_library_is_compiled_only_after_the_tiered_process(tmp_path, monkeypatch):
+    """``defer``: a tiered process gets None at once (it interprets) and runs no compiler;
+    the library at the requested flags appears by the detached compile, and is then used."""
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    monkeypatch.setenv("GANTRYCTL_COMPILE_LOG", str(tmp_path / "compile.log"))
+    monkeypatch.delenv("GANTRYCTL_NO_TIER", raising=False)
+    monkeypatch.setitem(compiled._TIER, "on", False)
+    monkeypatch.setitem(compiled._TIER, "wait_pid", None)
+    compiled.tiered(True, wait=False)
+    f = _fun(c=4.5, name="gantry_deferred")
+    assert compiled.library(f, ("-O3",), defer=True).result() is None
+    assert not (tmp_path / "compile.log").exists()  # no compiler run in this process
+    _wait_for_upgrades(compiled.cache_dir())
+    lib = compiled.cache_dir() / f"gantry_deferred_{compiled.function_key(f, ('-O3',))}.so"
+    assert lib.exists()
+    assert compiled.library(f, ("-O3",), defer=True).result() == lib
+    # outside a tiered process defer changes nothing: the library is compiled at once
+    compiled.tiered(False)
+    g = _fun(c=5.5, name="gantry_deferred")
+    assert compiled.library(g, ("-O3",), defer=True).result().exists()
+

@@ -128,3 +128,33 @@ def reduced_plant_factory():
         return ReducedPlant(basis, CraneParams(m_T=50.0, m_p=m_p, l_p=1.0, k=2.5e5))
 
     return make
+
+
+def test_a_tiered_process_interprets_the_rigid_step_bit_for_bit(tmp_path, monkeypatch):
+    """A fresh cache in a tiered process (``gantryctl demo``): the rigid crane interprets
+    instead of waiting for gcc, with the compiled roll's numbers bit for bit; its libraries
+    are compiled after the process."""
+    from gantryctl import coupled
+
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    monkeypatch.delenv("GANTRYCTL_NO_TIER", raising=False)
+    monkeypatch.setattr(coupled, "_SHARED", {})
+    monkeypatch.setitem(compiled._TIER, "on", False)
+    monkeypatch.setitem(compiled._TIER, "wait_pid", None)
+    compiled.tiered(True, wait=False)
+    drive = Drive(kind="acceleration", a_max=1.0)
+    ini = Initial(x_T=2.0, theta=np.radians(3.0))
+    sim = _rigid(300.0, drive=drive)
+    interp = sim.run(ini, 2.5, inputs=_Accel(), energy=True)
+    assert sim._native_roll() is None
+    assert not list((tmp_path / "casadi").glob("gantry_rigid*.so"))  # nothing compiled in this process
+    from test_compiled import _wait_for_upgrades
+
+    _wait_for_upgrades(tmp_path / "casadi")
+    compiled.tiered(False)
+    monkeypatch.setattr(coupled, "_SHARED", {})  # as in the next process
+    sim = _rigid(300.0, drive=drive)
+    native = sim.run(ini, 2.5, inputs=_Accel(), energy=True)
+    assert sim._native_roll() is not None and sim._native_roll().native
+    for name in ("x_T", "theta", "phi", "x_T_ddot", "f_drive", "energy"):
+        assert np.array_equal(interp[name], native[name]), name
