@@ -48,6 +48,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +99,13 @@ def _isa_flags():
 
 #: Compiler flags of the native step loop (``_KERNEL_SOURCE``).
 KERNEL_FLAGS = ("-O3", *_isa_flags(), "-ffp-contract=off")
+
+#: First-tier flags of the native libraries in a tiered process
+#: (:func:`gantryctl.compiled.tiered`, a fresh ``gantryctl demo``): gcc takes 0.3 s of CPU
+#: for the step loop at -O1 against 1.0 s at -O3, and the demo's full-FE runs take ~7 %
+#: longer on it (a few ms each), with the same numbers (no contraction, no fast-math). The
+#: :data:`KERNEL_FLAGS` library is then compiled by a detached process for the next one.
+KERNEL_QUICK_FLAGS = ("-O1", *KERNEL_FLAGS[1:])
 
 
 
@@ -381,12 +389,60 @@ _LIBS = {}
 _LIBS_LOCK = threading.Lock()
 
 
+def _library_path(source, name, flags):
+    key = hashlib.sha1("\0".join((source, *flags)).encode()).hexdigest()[:16]
+    return _compiled.cache_dir() / f"{name}_{key}.so"
+
+
+def _build(cc, source, path, flags):
+    """Compile ``source`` into ``path`` (None on failure) under a lock file beside it.
+
+    Processes that miss the library at once (the demo's workers, all starting with it) wait
+    for the first one's compiler and load its library instead of each running their own.
+    """
+    with _compiled._FileLock(str(path) + ".lock"):
+        if path.exists():
+            return path
+        tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
+        try:
+            c = os.path.join(tmp, "kernel.c")
+            with open(c, "w") as fh:
+                fh.write(source)
+            out = os.path.join(tmp, path.name)
+            t0 = time.perf_counter()
+            with open(os.path.join(tmp, "cc.log"), "wb") as log:  # no pipe: see run_compiler
+                _compiled.run_compiler([cc, *flags, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"],
+                                       log, timeout=300)
+            _compiled._log(path.name.rsplit("_", 1)[0], time.perf_counter() - t0)
+            os.replace(out, path)
+            return path
+        except (subprocess.SubprocessError, OSError):
+            return None
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _upgrade(cc, source, path, flags):
+    """Have a detached process compile ``source`` into ``path`` after this one (see
+    :func:`gantryctl.compiled.tiered`) unless one is already under way."""
+    if _compiled._upgrade_running(path):
+        return
+    tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
+    c = os.path.join(tmp, "kernel.c")
+    with open(c, "w") as fh:
+        fh.write(source)
+    if not _compiled._upgrade(cc, c, path, tmp, flags):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def native_library(source, name):
     """Compile C ``source`` once per machine (cached on disk) and load it with ctypes.
 
     The library goes to :func:`gantryctl.compiled.cache_dir`, keyed by the source and
     :data:`KERNEL_FLAGS`; it is built in a private temporary folder and published by an
-    atomic rename.
+    atomic rename. A tiered process (:func:`gantryctl.compiled.tiered`) that misses it
+    builds and uses the :data:`KERNEL_QUICK_FLAGS` library instead and leaves the
+    :data:`KERNEL_FLAGS` one to a detached compiler.
 
     Parameters
     ----------
@@ -400,32 +456,25 @@ def native_library(source, name):
     ctypes.CDLL or None
         None without a C compiler (``GANTRYCTL_NO_COMPILE``) or when compiling failed.
     """
-    key = hashlib.sha1("\0".join((source, *KERNEL_FLAGS)).encode()).hexdigest()[:16]
+    memo = (name, hashlib.sha1("\0".join((source, *KERNEL_FLAGS)).encode()).hexdigest()[:16])
     with _LIBS_LOCK:
-        if (name, key) in _LIBS:
-            return _LIBS[(name, key)]
+        if memo in _LIBS:
+            return _LIBS[memo]
         lib = None
         cc = _compiled._compiler()
         if cc is not None:
-            path = _compiled.cache_dir() / f"{name}_{key}.so"
+            path = _library_path(source, name, KERNEL_FLAGS)
             if not path.exists():
-                tmp = tempfile.mkdtemp(prefix="gantryctl-kernel-")
-                try:
-                    c = os.path.join(tmp, "kernel.c")
-                    with open(c, "w") as fh:
-                        fh.write(source)
-                    out = os.path.join(tmp, path.name)
-                    with open(os.path.join(tmp, "cc.log"), "wb") as log:  # no pipe: see run_compiler
-                        _compiled.run_compiler([cc, *KERNEL_FLAGS, "-shared", "-fPIC", "-w", "-o", out, c, "-lm"],
-                                               log, timeout=300)
-                    os.replace(out, path)
-                except (subprocess.SubprocessError, OSError):
-                    path = None
-                finally:
-                    shutil.rmtree(tmp, ignore_errors=True)
+                if _compiled._tiering():
+                    quick = _build(cc, source, _library_path(source, name, KERNEL_QUICK_FLAGS), KERNEL_QUICK_FLAGS)
+                    if quick is not None:
+                        _upgrade(cc, source, path, KERNEL_FLAGS)
+                    path = quick
+                else:
+                    path = _build(cc, source, path, KERNEL_FLAGS)
             if path is not None:
                 lib = ctypes.CDLL(str(path))
-        _LIBS[(name, key)] = lib
+        _LIBS[memo] = lib
         return lib
 
 

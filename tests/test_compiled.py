@@ -321,3 +321,27 @@ def test_a_deferred_library_is_compiled_only_after_the_tiered_process(tmp_path, 
     g = _fun(c=5.5, name="gantry_deferred")
     assert compiled.library(g, ("-O3",), defer=True).result().exists()
 
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_the_kernel_library_is_tiered_at_O1_then_at_its_own_flags(tmp_path):
+    """A tiered process builds the native step loop at -O1 and leaves the -O3 library to
+    the detached compiler."""
+    code = textwrap.dedent("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gantryctl import compiled, coupled, newmark
+        compiled.tiered(True)
+        assert coupled._kernel() is not None
+        print(newmark._library_path(coupled._KERNEL_SOURCE, "gantry_kernel", newmark.KERNEL_QUICK_FLAGS).name)
+        print(newmark._library_path(coupled._KERNEL_SOURCE, "gantry_kernel", newmark.KERNEL_FLAGS).name)
+        print(sorted(p.name for p in compiled.cache_dir().glob("*.so")))
+    """)
+    env = dict(os.environ, GANTRYCTL_CACHE=str(tmp_path), PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
+    env.pop("GANTRYCTL_NO_TIER", None)
+    p = subprocess.run([sys.executable, "-c", code, str(ROOT)], env=env, capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    quick, full, during = p.stdout.splitlines()
+    assert during == repr([quick])  # the -O1 library only, while the process ran
+    _wait_for_upgrades(tmp_path / "casadi")
+    assert sorted(q.name for q in (tmp_path / "casadi").glob("*.so")) == sorted([quick, full])
