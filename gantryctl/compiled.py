@@ -25,7 +25,9 @@ used (no compiler call either way). Both libraries give the same numbers: the
 optimisation level does not change floating-point results (no ``-ffast-math``; the
 coupling passes are compiled with ``-ffp-contract=off``), only speed (a warm demo on
 ``-O0`` libraries costs ~2 % more CPU; a long full-FE run up to 2x). ``GANTRYCTL_NO_TIER``
-turns this off.
+turns this off. A Function asked for with ``defer`` (:func:`library`; the rigid crane's
+step) is not compiled in such a process at all: the caller interprets it, and only the
+detached compiler builds its library.
 
 Compilation runs on a small thread pool (one worker per available core):
 :func:`native_vector` returns at once and the library is waited for at the first call,
