@@ -297,3 +297,51 @@ def test_the_detached_compile_waits_for_the_command_that_started_it(tmp_path):
     _wait_for_upgrades(tmp_path / "casadi")
     assert len(list((tmp_path / "casadi").glob("*.so"))) == 2
     assert (tmp_path / "casadi" / name).exists()
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_a_deferred_library_is_compiled_only_after_the_tiered_process(tmp_path, monkeypatch):
+    """``defer``: a tiered process gets None at once (it interprets) and runs no compiler;
+    the library at the requested flags appears by the detached compile, and is then used."""
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path))
+    monkeypatch.setenv("GANTRYCTL_COMPILE_LOG", str(tmp_path / "compile.log"))
+    monkeypatch.delenv("GANTRYCTL_NO_TIER", raising=False)
+    monkeypatch.setitem(compiled._TIER, "on", False)
+    monkeypatch.setitem(compiled._TIER, "wait_pid", None)
+    compiled.tiered(True, wait=False)
+    f = _fun(c=4.5, name="gantry_deferred")
+    assert compiled.library(f, ("-O3",), defer=True).result() is None
+    assert not (tmp_path / "compile.log").exists()  # no compiler run in this process
+    _wait_for_upgrades(compiled.cache_dir())
+    lib = compiled.cache_dir() / f"gantry_deferred_{compiled.function_key(f, ('-O3',))}.so"
+    assert lib.exists()
+    assert compiled.library(f, ("-O3",), defer=True).result() == lib
+    # outside a tiered process defer changes nothing: the library is compiled at once
+    compiled.tiered(False)
+    g = _fun(c=5.5, name="gantry_deferred")
+    assert compiled.library(g, ("-O3",), defer=True).result().exists()
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
+def test_the_kernel_library_is_tiered_at_O1_then_at_its_own_flags(tmp_path):
+    """A tiered process builds the native step loop at -O1 and leaves the -O3 library to
+    the detached compiler."""
+    code = textwrap.dedent("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gantryctl import compiled, coupled, newmark
+        compiled.tiered(True)
+        assert coupled._kernel() is not None
+        print(newmark._library_path(coupled._KERNEL_SOURCE, "gantry_kernel", newmark.KERNEL_QUICK_FLAGS).name)
+        print(newmark._library_path(coupled._KERNEL_SOURCE, "gantry_kernel", newmark.KERNEL_FLAGS).name)
+        print(sorted(p.name for p in compiled.cache_dir().glob("*.so")))
+    """)
+    env = dict(os.environ, GANTRYCTL_CACHE=str(tmp_path), PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
+    env.pop("GANTRYCTL_NO_TIER", None)
+    p = subprocess.run([sys.executable, "-c", code, str(ROOT)], env=env, capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    quick, full, during = p.stdout.splitlines()
+    assert during == repr([quick])  # the -O1 library only, while the process ran
+    _wait_for_upgrades(tmp_path / "casadi")
+    assert sorted(q.name for q in (tmp_path / "casadi").glob("*.so")) == sorted([quick, full])
