@@ -101,6 +101,58 @@ def _figure(w, h):
     return Figure(figsize=(w, h), layout="constrained")
 
 
+def _lean(fig):
+    """Spare a finished 2D figure's layout and draw passes work that shows nothing.
+
+    The constrained layout measures every axes' tight box twice and each measure
+    locates and formats the ticks again (so does every draw); these settings leave what
+    is drawn unchanged and skip the measures that cannot move anything:
+
+    - spines out of the layout: a spine's extent adds only the tick marks, which lie
+      inside the tick labels' extent (or inside the padding between panels where the
+      labels are off), and measuring it locates the ticks once more;
+    - titles fixed at the top of the axes where nothing can push them up (ticks and x
+      label at the bottom, no offset text on the y axis, e.g. ``1e-8``): otherwise every
+      layout measure and draw looks for such artists above the axes;
+    - minor tick labels off on log axes spanning more than a decade, where the
+      formatter labels the decades only (the minor labels are empty strings).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure, with its data and limits set.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig``.
+    """
+    for ax in fig.axes:
+        if ax.name == "3d":
+            continue
+        for sp in ax.spines.values():
+            sp.set_in_layout(False)
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() == "log":
+                lo, hi = sorted(axis.get_view_interval())
+                if lo > 0 and math.log10(hi / lo) > 1.0:
+                    axis.set_tick_params(which="minor", label1On=False, label2On=False)
+        title = ax.title.get_text()
+        if (title and ax.xaxis.get_ticks_position() == "bottom" and ax.xaxis.get_label_position() == "bottom"
+                and not _offset_text(ax.yaxis)):
+            ax.set_title(title, y=1.0, fontsize=ax.title.get_fontsize())
+    return fig
+
+
+def _offset_text(axis):
+    """The offset / scale text the axis' major formatter shows for its current ticks."""
+    fmt = axis.get_major_formatter()
+    if not hasattr(fmt, "get_offset"):
+        return ""
+    fmt.set_locs(axis.get_majorticklocs())
+    return fmt.get_offset()
+
+
 def model_colors(labels):
     """One colour per model label, the same for a label in every figure of a report.
 
@@ -243,7 +295,7 @@ def crane_figure(runs, *, title=None):
         a.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    return fig
+    return _lean(fig)
 
 
 def save_crane_figure(runs, path, *, title=None, dpi=110):
@@ -296,6 +348,7 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
     n = min(nm, 6) if n is None else int(n)
     if not 1 <= n <= nm:
         raise GantryError("number of modes to draw out of range", field="n", value=n, expected=f"1..{nm}")
+    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     fr = fem.frame
@@ -322,11 +375,17 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[2], hi[2]), zlim=(lo[1], hi[1]))
         cp = fr.cp_node
         ax.scatter([D[cp, 0]], [D[cp, 2]], [D[cp, 1]], color="k", s=12, depthshade=False)
-        ax.set_title(f"mode {i + 1}: {modes.frequencies_hz[i]:.3f} Hz, {modes.types[i]}", fontsize=10)
+        # the title fixed at the top of the axes: the 3D box is drawn inside them, and an
+        # automatic title would measure the 3D axis in every layout pass and draw
+        ax.set_title(f"mode {i + 1}: {modes.frequencies_hz[i]:.3f} Hz, {modes.types[i]}", fontsize=10, y=1.0)
         ax.set_xlabel("x [m]", fontsize=8, labelpad=-2)
         ax.set_ylabel("z [m]", fontsize=8, labelpad=-2)
         ax.set_zlabel("y (up) [m]", fontsize=8, labelpad=-2)
         ax.tick_params(labelsize=7, pad=0)
+        # four to six ticks per axis (steps of 1, 2, 4, 5): the default seven to nine crowd a 7 pt axis of a small
+        # panel, and every tick is located, labelled and gridded in each layout pass and draw
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 4, 5, 10]))
         span = np.ptp(X, axis=0)
         ax.set_box_aspect((span[0], max(span[2], 0.25 * size), span[1]))
         ax.view_init(elev=22, azim=-58)
@@ -379,7 +438,7 @@ def moving_load_figure(results, *, component="y", zoom=2.0):
     handles, labels = ax[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
     fig.suptitle("Load case II: c_p displacement under the moving load")
-    return fig
+    return _lean(fig)
 
 
 # ----------------------------------------------------------------------------------------
@@ -421,6 +480,12 @@ def time_histories_figure(results, signals=("theta", "phi", "cp_y"), *, rigid=No
     -------
     matplotlib.figure.Figure
     """
+    return _lean(_time_histories(results, signals, rigid=rigid, title=title, ncols=ncols, styles=styles,
+                                 legend=legend))
+
+
+def _time_histories(results, signals, *, rigid, title, ncols, styles, legend):
+    """:func:`time_histories_figure` before :func:`_lean` (callers add artists first)."""
     _check_results(results)
     signals = [signals] if isinstance(signals, str) else list(signals)
     if not signals:
@@ -546,7 +611,7 @@ def spectra_figure(results, signal="theta", *, fmax=3.0, n_peaks=1, rigid=None, 
     ax.grid(alpha=0.3, which="both")
     if ax.lines:
         ax.legend(fontsize=8, loc="lower left")
-    return fig
+    return _lean(fig)
 
 
 # ----------------------------------------------------------------------------------------
@@ -640,6 +705,20 @@ def _step_responses(member, outputs, input, T):
     return {o: X @ c + d for o, (_, _, c, d) in zip(outputs, rows)}
 
 
+def _log_minor_locs(lo, hi, max_decades=8):
+    """The minor ticks 2..9 x 10^k a log axis shows on ``[lo, hi]``, or None (let the
+    locator thin them) beyond ``max_decades``.
+
+    The default locator also returns the minor ticks of the decades around the view, and
+    the axis builds a tick for each (a third more on a 0.1..20 Hz axis) to draw none.
+    """
+    if not (0 < lo < hi) or math.log10(hi / lo) > max_decades:
+        return None
+    k = np.arange(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+    locs = (np.arange(2, 10)[None, :] * 10.0 ** k[:, None]).ravel()
+    return locs[(locs >= lo) & (locs <= hi)]
+
+
 def _colour_scale(fig, axes, s, cmap, label="trolley position s [m]"):
     import matplotlib as mpl
 
@@ -673,11 +752,12 @@ def bode_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, f_hz=N
     -------
     matplotlib.figure.Figure
     """
-    from matplotlib.ticker import NullLocator
+    from matplotlib.ticker import FixedLocator, NullLocator
 
     s, members = _family_members(family)
     outputs = [outputs] if isinstance(outputs, str) else list(outputs)
     f = np.logspace(-1, math.log10(20.0), 400) if f_hz is None else np.asarray(f_hz, dtype=float).ravel()
+    minor = _log_minor_locs(f[0], f[-1])
     w = 2 * np.pi * f
     fig = _figure(4.8 * len(outputs) + 1.2, 6.0)
     # the columns share f by setting the same limits: sharex makes every layout pass measure
@@ -704,10 +784,12 @@ def bode_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, f_hz=N
         ax[0, j].yaxis.set_minor_locator(NullLocator())
         for a in ax[:, j]:
             a.set_xlim(f[0], f[-1])
+            if minor is not None:
+                a.xaxis.set_minor_locator(FixedLocator(minor))
             a.grid(alpha=0.3, which="both", axis="x")
             a.grid(alpha=0.3, which="major", axis="y")
     fig.suptitle("Bode diagrams of the linear plant along the travel")
-    return fig
+    return _lean(fig)
 
 
 def step_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, t_end=6.0, amplitude=100.0, n=1200,
@@ -753,7 +835,7 @@ def step_family_figure(family, outputs=("theta", "cp_y"), input="f_x", *, t_end=
         ax[j].set(xlabel="t [s]", ylabel=f"{out} [{unit}]", title=f"{out} after a {amplitude:g} {iu} step of {input}")
         ax[j].grid(alpha=0.3)
     fig.suptitle("Step responses of the linear plant along the travel")
-    return fig
+    return _lean(fig)
 
 
 _MIGRATION_AXES = {"s": ("trolley position s [m]", 1.0), "m_p": ("payload mass m_p [kg]", 1.0),
@@ -816,7 +898,7 @@ def pole_migration_figure(migrations, *, fmin_hz=0.3, fmax_hz=12.0, swing_hz=Non
                Line2D([], [], color="tab:blue", lw=0.9, label="frame and coupled modes")]
     fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=9)
     fig.suptitle("Pole migration of the linear plant (undamped: the poles stay on the imaginary axis)")
-    return fig
+    return _lean(fig)
 
 
 # ----------------------------------------------------------------------------------------
@@ -843,13 +925,13 @@ def closed_loop_figure(results, *, target=None, signals=("x_T", "theta", "f_driv
     -------
     matplotlib.figure.Figure
     """
-    fig = time_histories_figure(results, signals, rigid=(), title=title, ncols=2, styles=styles, legend="figure")
+    fig = _time_histories(results, signals, rigid=(), title=title, ncols=2, styles=styles, legend="figure")
     if target is not None and "x_T" in signals:
         ax = fig.axes[list(signals).index("x_T")]
         ax.axhline(float(target), color="k", ls=":", lw=0.8)
         ax.annotate(f"target {float(target):g} m", xy=(1.0, float(target)), xycoords=("axes fraction", "data"),
                     xytext=(-4, -12), textcoords="offset points", ha="right", fontsize=8)
-    return fig
+    return _lean(fig)
 
 
 def metrics_table_rows(rows):
@@ -891,7 +973,9 @@ def figure_bytes(fig, fmt="png", *, dpi=100):
     """
     buf = io.BytesIO()
     meta = {"Date": None} if fmt == "svg" else None
-    fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
+    # zlib level 3, not Pillow's 6: the same pixels, 4 % more bytes, encoded in half the time
+    extra = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
+    fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta, **extra)
     return buf.getvalue()
 
 
