@@ -115,7 +115,9 @@ def _lean(fig):
       label at the bottom, no offset text on the y axis, e.g. ``1e-8``): otherwise every
       layout measure and draw looks for such artists above the axes;
     - minor tick labels off on log axes spanning more than a decade, where the
-      formatter labels the decades only (the minor labels are empty strings).
+      formatter labels the decades only (the minor labels are empty strings);
+    - an axis that shows no text (tick labels off, no label: the x axes above the
+      bottom row of a Bode diagram) out of the layout: it has nothing to make room for.
 
     Parameters
     ----------
@@ -137,11 +139,19 @@ def _lean(fig):
                 lo, hi = sorted(axis.get_view_interval())
                 if lo > 0 and math.log10(hi / lo) > 1.0:
                     axis.set_tick_params(which="minor", label1On=False, label2On=False)
+            if not axis.label.get_text() and not _shows_tick_labels(axis):
+                axis.set_in_layout(False)
         title = ax.title.get_text()
         if (title and ax.xaxis.get_ticks_position() == "bottom" and ax.xaxis.get_label_position() == "bottom"
                 and not _offset_text(ax.yaxis)):
             ax.set_title(title, y=1.0, fontsize=ax.title.get_fontsize())
     return fig
+
+
+def _shows_tick_labels(axis):
+    """Whether any tick label of the axis is on (major or minor, either side)."""
+    return any(v for which in ("major", "minor") for k, v in axis.get_tick_params(which=which).items()
+               if k.startswith("label"))
 
 
 def _offset_text(axis):
@@ -382,10 +392,10 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
         ax.set_ylabel("z [m]", fontsize=8, labelpad=-2)
         ax.set_zlabel("y (up) [m]", fontsize=8, labelpad=-2)
         ax.tick_params(labelsize=7, pad=0)
-        # four to six ticks per axis (steps of 1, 2, 4, 5): the default seven to nine crowd a 7 pt axis of a small
+        # three to five ticks per axis (steps of 1, 2, 4, 5): the default seven to nine crowd a 7 pt axis of a small
         # panel, and every tick is located, labelled and gridded in each layout pass and draw
         for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-            axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 4, 5, 10]))
+            axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 4, 5, 10]))
         span = np.ptp(X, axis=0)
         ax.set_box_aspect((span[0], max(span[2], 0.25 * size), span[1]))
         ax.view_init(elev=22, azim=-58)
