@@ -23,7 +23,7 @@ from gantryctl.linearize import PoleMigration
 from gantryctl.report import (HTMLReport, bode_family_figure, check_output_dir, closed_loop_figure, crane_figure,
                               format_number, load_results, metrics_table_rows, mode_shapes_figure, model_colors,
                               phase_portrait, pole_migration_figure, results_report, save_crane_figure,
-                              spectra_figure, step_family_figure, time_histories_figure)
+                              figure_images, spectra_figure, step_family_figure, time_histories_figure)
 from gantryctl.result import SimulationResult
 
 
@@ -105,6 +105,58 @@ def test_pole_migration_draws_the_tracked_frequencies():
     red = [ln for ln in ax.lines if ln.get_color() == "tab:red"]
     assert len(red) == 1 and np.allclose(red[0].get_ydata(), w / (2 * np.pi))
     assert ax.get_xlabel() == "payload mass m_p [kg]" and "s = 6 m" in ax.get_title()
+
+
+def _drawn(fig):
+    """Lay the figure out and draw it as its PNG is; return the renderer."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    figure_images(fig, ("png",))
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return canvas.get_renderer()
+
+
+def test_titles_clear_of_offset_texts_and_every_text_inside_the_figure(results):
+    # c_p of a nanometre (1e-6 mm): the y axis shows an offset text above the panel, where
+    # the title is; the swing panel has none and its title is fixed at the top of the axes
+    tiny = {"rigid": results["rigid"], "tiny": _result(0.4861, cp=1e-9)}
+    fig = time_histories_figure(tiny, ("theta", "cp_y"))
+    r = _drawn(fig)
+    fig_box = fig.bbox
+    ax_th, ax_cp = fig.axes[:2]
+    assert ax_cp.yaxis.offsetText.get_text() and not ax_th.yaxis.offsetText.get_text()
+    for ax in (ax_th, ax_cp):
+        title = ax.title.get_window_extent(r)
+        assert title.y0 >= ax.bbox.y1  # above the axes, not on them
+        off = ax.yaxis.offsetText
+        if off.get_text():
+            assert not title.overlaps(off.get_window_extent(r))
+        (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+        shown = [t for t in ax.get_xticklabels() if x0 <= t.get_position()[0] <= x1] + \
+            [t for t in ax.get_yticklabels() if y0 <= t.get_position()[1] <= y1]  # the ticks in view are drawn
+        texts = [ax.title, ax.xaxis.label, ax.yaxis.label, off, *shown]
+        for t in texts:
+            if t.get_visible() and t.get_text():
+                bb = t.get_window_extent(r)
+                assert fig_box.x0 <= bb.x0 and bb.x1 <= fig_box.x1 and fig_box.y0 <= bb.y0 and bb.y1 <= fig_box.y1, \
+                    t.get_text()
+
+
+def test_bode_top_row_out_of_the_layout_minor_labels_off():
+    s = np.array([1.0, 5.0])
+    systems = [control.ss([[0, 1], [-(2 * np.pi) ** 2 * (1 + 0.1 * k), -0.2]], [[0], [1]], [[1, 0]], [[0]],
+                          inputs=["f_x"], outputs=["theta"]) for k in range(2)]
+    fig = bode_family_figure((s, systems), outputs=("theta",))
+    mag, ph = fig.axes[:2]
+    assert not mag.xaxis.get_in_layout() and ph.xaxis.get_in_layout()  # no text on the upper x axis
+    # 0.1..20 Hz: decades labelled only; minor ticks (and their grid) in view only
+    locs = ph.xaxis.get_minorticklocs()
+    assert locs.min() >= 0.1 and locs.max() <= 20.0 and np.isclose(locs, 0.2).any() and np.isclose(locs, 9.0).any()
+    r = _drawn(fig)
+    assert all(not t.get_visible() or not t.get_text() for t in ph.xaxis.get_minorticklabels())
+    # the phase axes' labels below the magnitude's ticks: the rows do not overlap
+    assert mag.bbox.y0 > ph.xaxis.get_tightbbox(r).y1 - 1 or mag.bbox.y0 > ph.bbox.y1
 
 
 def test_mode_shapes_on_the_frame(fe):
