@@ -367,7 +367,17 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
     size = float(np.ptp(X, axis=0).max())
     ncols = max(1, min(int(ncols), n))
     nrows = int(math.ceil(n / ncols))
-    fig = _figure(4.6 * ncols, 4.0 * nrows)
+    from matplotlib.figure import Figure
+
+    w, h = 4.6 * ncols, 4.0 * nrows
+    # fixed margins [in], not the constrained layout: a 3D axes draws its box, ticks and
+    # titles inside its area (only the vertical axis label reaches ~0.26 in to the right),
+    # so the layout does not depend on the data, and measuring 3D axes is costly
+    fig = Figure(figsize=(w, h))
+    side, gap_w, gap_h = 0.4, 0.82, 0.08
+    ax_w, ax_h = (w - 2 * side - (ncols - 1) * gap_w) / ncols, (h - 0.34 - (nrows - 1) * gap_h) / nrows
+    fig.subplots_adjust(left=side / w, right=1 - side / w, bottom=0.04 / h, top=1 - 0.3 / h, wspace=gap_w / ax_w,
+                        hspace=gap_h / ax_h)
     top = set(int(e) for e in np.asarray(fr.top_beam).ravel())
     for i in range(n):
         ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
@@ -399,7 +409,7 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
         span = np.ptp(X, axis=0)
         ax.set_box_aspect((span[0], max(span[2], 0.25 * size), span[1]))
         ax.view_init(elev=22, azim=-58)
-    fig.suptitle("Mode shapes of the framework (grey: undeformed; red: top beam; dot: c_p)")
+    fig.suptitle("Mode shapes of the framework (grey: undeformed; red: top beam; dot: c_p)", y=1 - 0.04 / h)
     return fig
 
 
@@ -993,7 +1003,8 @@ def figure_images(fig, formats=("png", "svg"), *, dpi=100):
     """Render a figure to several formats with its layout computed once.
 
     The first format is drawn with the figure's layout engine (constrained layout: the
-    costly part, every tick label measured in two passes); the others reuse the axes
+    costly part, every tick label measured in two passes; none for the mode shapes, whose
+    margins are fixed); the others reuse the axes
     positions it set (the engine is switched off for them and restored afterwards), so
     the files show the same layout.
 
