@@ -358,6 +358,7 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
     n = min(nm, 6) if n is None else int(n)
     if not 1 <= n <= nm:
         raise GantryError("number of modes to draw out of range", field="n", value=n, expected=f"1..{nm}")
+    from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
@@ -367,8 +368,6 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
     size = float(np.ptp(X, axis=0).max())
     ncols = max(1, min(int(ncols), n))
     nrows = int(math.ceil(n / ncols))
-    from matplotlib.figure import Figure
-
     w, h = 4.6 * ncols, 4.0 * nrows
     # fixed margins [in], not the constrained layout: a 3D axes draws its box, ticks and
     # titles inside its area (only the vertical axis label reaches ~0.26 in to the right),
@@ -396,14 +395,15 @@ def mode_shapes_figure(fem, modes, *, n=None, scale=0.12, ncols=3):
         cp = fr.cp_node
         ax.scatter([D[cp, 0]], [D[cp, 2]], [D[cp, 1]], color="k", s=12, depthshade=False)
         # the title fixed at the top of the axes: the 3D box is drawn inside them, and an
-        # automatic title would measure the 3D axis in every layout pass and draw
+        # automatic title would measure the 3D axis in every draw
         ax.set_title(f"mode {i + 1}: {modes.frequencies_hz[i]:.3f} Hz, {modes.types[i]}", fontsize=10, y=1.0)
         ax.set_xlabel("x [m]", fontsize=8, labelpad=-2)
         ax.set_ylabel("z [m]", fontsize=8, labelpad=-2)
         ax.set_zlabel("y (up) [m]", fontsize=8, labelpad=-2)
         ax.tick_params(labelsize=7, pad=0)
-        # three to five ticks per axis (steps of 1, 2, 4, 5): the default seven to nine crowd a 7 pt axis of a small
-        # panel, and every tick is located, labelled and gridded in each layout pass and draw
+        # three to five ticks per axis (steps of 1, 2, 4, 5): the default seven to nine
+        # crowd a 7 pt axis of a small panel, and every tick is located, labelled and
+        # gridded in each draw
         for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
             axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 4, 5, 10]))
         span = np.ptp(X, axis=0)
