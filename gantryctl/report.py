@@ -530,9 +530,11 @@ def _time_histories(results, signals, *, rigid, title, ncols, styles, legend):
                 continue
             c, ls = styles[lab]
             t, y = _thin(r.time, y)
-            # solid (flexible) curves over the dashed rigid ones, which stay visible where they differ
-            ax.plot(t, scale * y, ls, color=c, lw=1.0 if ls == "--" else 1.1, label=lab,
-                    zorder=2 if ls == "--" else 3)
+            # rigid: wide, light dashes under the thin solid flexible curve of the same colour,
+            # so both show where they agree (the stiff thesis frame barely changes a transfer)
+            dash = ls == "--"
+            ax.plot(t, scale * y, ls, color=c, lw=2.6 if dash else 1.1, alpha=0.45 if dash else 1.0, label=lab,
+                    zorder=2 if dash else 3)
         ax.set(xlabel="t [s]", ylabel=f"{name} [{unit}]", title=text)
         ax.grid(alpha=0.3)
         if ax.lines and legend == "panel":
