@@ -1268,6 +1268,9 @@ class HTMLReport:
     def write(self, out_dir):
         """Write ``index.html`` and ``figures/<name>.png`` / ``.svg`` into ``out_dir``.
 
+        Every file is written atomically. A figure written without SVG removes its SVG
+        from an earlier report in the same place, which would show an older run.
+
         Parameters
         ----------
         out_dir : str or pathlib.Path
@@ -1284,9 +1287,13 @@ class HTMLReport:
         fd = d / "figures"
         fd.mkdir(exist_ok=True)
         for stem, (png, svg) in self.figures.items():
-            (fd / f"{stem}.png").write_bytes(png)
+            with atomic_write(fd / f"{stem}.png") as tmp:
+                tmp.write_bytes(png)
             if svg is not None:
-                (fd / f"{stem}.svg").write_bytes(svg)
+                with atomic_write(fd / f"{stem}.svg") as tmp:
+                    tmp.write_bytes(svg)
+            else:  # an SVG of this figure from an earlier run (--svg) would be out of date
+                (fd / f"{stem}.svg").unlink(missing_ok=True)
         page = d / "index.html"
         with atomic_write(page) as tmp:
             tmp.write_text(self.html(), encoding="utf-8")

@@ -194,6 +194,11 @@ def test_html_report_embeds_png_and_writes_svg(tmp_path, results):
     assert (tmp_path / "out" / "figures" / "fig_one.svg").stat().st_size > 5_000
     assert (tmp_path / "out" / "figures" / "fig_one.png").read_bytes() == base64.b64decode(b64)
     assert format_number(3) == "3" and format_number(None) == "-" and format_number(True) == "yes"
+    # the same report again without SVG: no out-of-date SVG stays, no temporary file either
+    rep2 = HTMLReport("t", subtitle="s", svg=False)
+    rep2.figure(time_histories_figure(results, ("theta",)), "Fig One")
+    rep2.write(tmp_path / "out")
+    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == ["fig_one.png"]
 
 
 def test_output_dir_checked(tmp_path):
