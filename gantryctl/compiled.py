@@ -71,7 +71,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library",
+__all__ = ["native", "native_vector", "NativeVectorFunction", "cache_dir", "function_key", "library", "Recipe",
+           "recipe_key", "source_hash",
            "compile_count", "run_compiler", "tiered", "TIER_MIN_INSTRUCTIONS", "UPGRADE_WAIT_S"]
 
 #: Functions with at least this many instructions are compiled at ``-O0`` first (see the
@@ -175,13 +176,21 @@ def function_key(fun: ca.Function, flags=("-O1",)):
         memo = {}
     key = memo.get(flags)
     if key is None:
-        h = hashlib.sha1(fun.serialize().encode())
-        extra = [ca.__version__, platform.machine(), platform.system(), " ".join(flags)]
-        if any("native" in f for f in flags):
-            extra.append(_cpu_model())
-        h.update("\0".join(extra).encode())
+        base = memo.get(None)
+        if base is None:  # the serialization is hashed once, whatever the flags
+            base = memo[None] = hashlib.sha1(fun.serialize().encode())
+        h = base.copy()
+        h.update(_platform_tag(flags).encode())
         key = memo[flags] = h.hexdigest()[:16]
     return key
+
+
+def _platform_tag(flags):
+    """What besides the generated C decides the library: CasADi, platform, flags (CPU for -march=native)."""
+    extra = [ca.__version__, platform.machine(), platform.system(), " ".join(flags)]
+    if any("native" in f for f in flags):
+        extra.append(_cpu_model())
+    return "\0".join(extra)
 
 
 def _pool():
@@ -419,6 +428,225 @@ def _compile(cc, src, lib, tmp, flags, name, then=None):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+_SOURCE_HASHES = {}  # path -> SHA-1 of its bytes (read once per process)
+
+
+def source_hash(path):
+    """SHA-1 (hex) of the bytes of the file ``path``, memoised for the life of the process.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A source file.
+
+    Returns
+    -------
+    str
+    """
+    path = str(path)
+    h = _SOURCE_HASHES.get(path)
+    if h is None:
+        h = _SOURCE_HASHES[path] = hashlib.sha1(Path(path).read_bytes()).hexdigest()
+    return h
+
+
+class Recipe:
+    """A CasADi Function named by how it is built, built only when its library is missing.
+
+    Building a large Function (symbolic derivation, ``casadi.cse``) costs far more than
+    loading its library: ~0.1-0.2 s for a coupling pass against ~1 ms. A recipe stands in
+    for the Function where only its name and sizes are needed; :func:`library` finds the
+    library from :func:`recipe_key` and an alias file in the cache that maps the recipe to
+    the Function's own :func:`function_key`, and builds the Function (``build()``) only
+    when the alias or the library is missing, an interpreted evaluation is asked for, or
+    ``GANTRYCTL_VERIFY_RECIPES`` is set.
+
+    Parameters
+    ----------
+    name : str
+        Name of the Function ``build`` returns.
+    parts : tuple
+        The structure the Function is built from (options, sizes, flags of the builder),
+        made of values whose ``repr`` is stable across processes.
+    build : callable
+        ``build() -> casadi.Function`` with one dense input of ``n_in`` and one dense output
+        of ``n_out`` entries.
+    n_in, n_out : int
+        Sizes of the input and output vectors.
+    sources : sequence of path
+        Every source file whose code shapes the Function: their bytes enter the key.
+    """
+
+    def __init__(self, name, parts, build, n_in, n_out, sources):
+        self._name = str(name)
+        self.parts = tuple(parts)
+        self._build = build
+        self.n_in, self.n_out = int(n_in), int(n_out)
+        self.sources = tuple(str(x) for x in sources)
+        self._fun = None
+        self._keys = {}
+
+    def name(self):
+        """Name of the Function."""
+        return self._name
+
+    def nnz_in(self, i=0):
+        """Size of the (single, dense) input."""
+        if i != 0:
+            raise IndexError(i)
+        return self.n_in
+
+    def nnz_out(self, i=0):
+        """Size of the (single, dense) output."""
+        if i != 0:
+            raise IndexError(i)
+        return self.n_out
+
+    @property
+    def built(self):
+        """True once the Function has been built in this process."""
+        return self._fun is not None
+
+    @property
+    def function(self):
+        """The Function itself (built at the first access; checked against the recipe)."""
+        if self._fun is None:
+            fun = self._build()
+            if fun.name() != self._name or fun.nnz_in(0) != self.n_in or fun.nnz_out(0) != self.n_out:
+                raise RuntimeError(f"recipe {self._name}: built {fun.name()} with {fun.nnz_in(0)} -> "
+                                   f"{fun.nnz_out(0)} entries, expected {self.n_in} -> {self.n_out}")
+            self._fun = fun
+        return self._fun
+
+    def __call__(self, *args):
+        return self.function(*args)
+
+    def n_instructions(self):
+        """Instructions of the Function (builds it)."""
+        return self.function.n_instructions()
+
+    def __repr__(self):
+        return f"Recipe({self._name!r}, built={self.built})"
+
+
+def recipe_key(recipe, flags=("-O1",)):
+    """Cache key of ``recipe`` compiled with ``flags``, computed without building it.
+
+    The SHA-1 of the recipe's name and structural ``parts``, of the bytes of every one of
+    its source files, and of the flags, the CasADi version and the platform (the same tag
+    :func:`function_key` hashes). Any edit of a source that builds the Function, another
+    CasADi, other flags or another structure give another key. Memoised per recipe.
+
+    Parameters
+    ----------
+    recipe : Recipe
+    flags : sequence of str
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    flags = tuple(flags)
+    key = recipe._keys.get(flags)
+    if key is None:
+        h = hashlib.sha1(b"gantryctl-recipe-1\0")
+        h.update(f"{recipe.name()}\0{recipe.parts!r}\0{recipe.n_in}\0{recipe.n_out}\0".encode())
+        for src in recipe.sources:
+            h.update(f"{Path(src).name}\0{source_hash(src)}\0".encode())
+        h.update(_platform_tag(flags).encode())
+        key = recipe._keys[flags] = h.hexdigest()[:16]
+    return key
+
+
+def _first_tier(flags):
+    """``flags`` at ``-O0`` (the first tier's), or None when they name no optimisation level."""
+    if not any(f in ("-O1", "-O2", "-O3", "-Os") for f in flags):
+        return None
+    return tuple("-O0" if f in ("-O1", "-O2", "-O3", "-Os") else f for f in flags)
+
+
+def _alias_path(recipe, flags):
+    return cache_dir() / f"{recipe.name()}_{recipe_key(recipe, flags)}.recipe"
+
+
+def _is_key(k):
+    return isinstance(k, str) and len(k) == 16 and all(c in "0123456789abcdef" for c in k)
+
+
+def _read_alias(path, name):
+    """The alias file's content (``key``, ``quick``, ``n_instructions``), or None when it is
+    missing or not a well-formed alias of ``name`` (then the recipe is built afresh)."""
+    import json
+
+    try:
+        info = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict) or info.get("name") != name or not _is_key(info.get("key")):
+        return None
+    if info.get("quick") is not None and not _is_key(info["quick"]):
+        return None
+    if not isinstance(info.get("n_instructions"), int):
+        return None
+    return info
+
+
+def _write_alias(path, fun, flags):
+    """Record that the recipe at ``path`` builds ``fun`` (its keys at ``flags`` and at the
+    first tier's flags): written to a temporary file and renamed, so a reader sees all or nothing."""
+    import json
+
+    quick = _first_tier(flags)
+    info = {"name": fun.name(), "key": function_key(fun, flags),
+            "quick": function_key(fun, quick) if quick is not None else None,
+            "n_instructions": int(fun.n_instructions())}
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".recipe-", dir=str(path.parent))
+        with os.fdopen(fd, "w") as fh:
+            json.dump(info, fh)
+        os.replace(tmp, path)
+    except OSError:  # pragma: no cover - a read-only cache: the recipe is built each time
+        pass
+    return info
+
+
+def _recipe_library(recipe, flags, defer):
+    """:func:`library` of a :class:`Recipe`: the alias gives the library without the Function."""
+    name = recipe.name()
+    alias = _alias_path(recipe, flags)
+    info = _read_alias(alias, name)
+    if info is not None:
+        if os.environ.get("GANTRYCTL_VERIFY_RECIPES") and function_key(recipe.function, flags) != info["key"]:
+            raise RuntimeError(f"gantryctl: the cached recipe {alias.name} does not build {name} as recorded "
+                               "(a source of the Function is missing from its recipe)")
+        lib = cache_dir() / f"{name}_{info['key']}.so"
+        with _LOCK:
+            fut = _PENDING.get(str(lib))
+            if fut is not None:
+                return fut
+            if lib.exists():
+                done = _cf.Future()
+                done.set_result(lib)
+                return done
+            if (not defer and info["quick"] is not None and _tiering()
+                    and info["n_instructions"] >= TIER_MIN_INSTRUCTIONS and _upgrade_running(lib)):
+                lib0 = cache_dir() / f"{name}_{info['quick']}.so"
+                fut = _PENDING.get(str(lib0))
+                if fut is not None:
+                    return fut
+                if lib0.exists():  # the first tier's library while the upgrade is compiled
+                    done = _cf.Future()
+                    done.set_result(lib0)
+                    return done
+    # a miss (or a library to compile): build the Function, record the alias, go the usual way
+    fun = recipe.function
+    fut = library(fun, flags, defer=defer)
+    if info is None or info["key"] != function_key(fun, flags):
+        _write_alias(alias, fun, flags)
+    return fut
+
+
 def library(fun: ca.Function, flags=("-O1",), *, defer=False):
     """Future of the cached shared library of ``fun`` (a path), compiling it if missing.
 
@@ -428,8 +656,9 @@ def library(fun: ca.Function, flags=("-O1",), *, defer=False):
 
     Parameters
     ----------
-    fun : casadi.Function
-        Function to compile.
+    fun : casadi.Function or Recipe
+        Function to compile; a :class:`Recipe` is built only when its library (or the
+        alias naming it) is missing.
     flags : sequence of str
         Compiler flags, e.g. ``("-O1",)``.
     defer : bool, optional
@@ -452,6 +681,8 @@ def library(fun: ca.Function, flags=("-O1",), *, defer=False):
     if cc is None:
         done.set_result(None)
         return done
+    if isinstance(fun, Recipe):
+        return _recipe_library(fun, flags, defer)
     name = fun.name()
     lib = cache_dir() / f"{name}_{function_key(fun, flags)}.so"
     with _LOCK:

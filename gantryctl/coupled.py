@@ -90,6 +90,35 @@ PASS_FLAGS = ("-O1", *_isa_flags(), "-ffp-contract=off")
 #: 20-mode plant, 3.6 s against 3.3 s at -O2), with the same numbers (no contraction).
 ROLL_FLAGS = ("-O3", *_isa_flags(), "-ffp-contract=off")
 
+#: The modules whose code builds a coupling pass's expression graph (besides the support
+#: field's own module): their bytes are part of the pass's cache key (see
+#: :func:`pass_sources`; ``tests/test_recipes.py`` checks that no other gantryctl code runs
+#: while a pass is built).
+PASS_MODULES = ("gantryctl.coupled", "gantryctl.eom", "gantryctl.integrate", "gantryctl.compiled")
+
+
+def pass_sources(cm):
+    """Source files that decide the coupling passes of the crane model ``cm``.
+
+    :data:`PASS_MODULES` and the module defining the support field's function.
+
+    Parameters
+    ----------
+    cm : CraneModel
+
+    Returns
+    -------
+    tuple of str
+    """
+    import sys
+
+    mods = list(PASS_MODULES)
+    fmod = getattr(cm.field.func, "__module__", None)
+    if fmod and fmod not in mods:
+        mods.append(fmod)
+    return tuple(sorted({sys.modules[m].__file__ for m in mods if m in sys.modules and m != "__main__"}))
+
+
 def _native_pass(fun, enabled):
     """A :class:`~gantryctl.compiled.NativeVectorFunction` of ``fun`` built with :data:`PASS_FLAGS`."""
     if not enabled or _compiled._compiler() is None:
@@ -1061,18 +1090,53 @@ class CoupledSimulator:
             and the two packed CasADi Functions.
         """
         cm = self.crane_model
+        tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
+        names = (f"gantry_pass_{tag}_{cm.n_xc}", f"gantry_fused_{tag}_{cm.n_xc}")
+        sizes_in = [i.numel() for i in self._pass_symbols().values()]
+        sizes_out = [cm.n_xc, cm.n_xc, 1, cm.n_s, 3]
+        if cm.field.key and type(self) is CoupledSimulator:
+            flat, flat2 = self._pass_recipes(names, sum(sizes_in), sum(sizes_out))
+        else:  # a custom field (known by its object only) or a subclass's own graph: no recipe
+            flat, flat2 = self._pass_graphs(names)
+        fused = _native_pass(flat2, self.compile) if self.coupling == "corrected" else None
+        return _native_pass(flat, self.compile), sizes_in, sizes_out, fused, (flat, flat2)
+
+    def _pass_recipes(self, names, n_in, n_out):
+        """The two packed passes as :class:`~gantryctl.compiled.Recipe`: built on a cache miss only.
+
+        Their key is the structure the graphs are built from (field, crane options, sizes,
+        implicit treatment, moving mass) and the bytes of :data:`PASS_SOURCES`; both graphs
+        are built together the first time either is needed.
+        """
+        cm = self.crane_model
+        # the graph builders read only these attributes: a bare stand-in keeps the recipe
+        # from holding this simulator's frame matrices alive in the process cache
+        spec = object.__new__(type(self))
+        spec.__dict__.update(crane_model=cm, p_crane=self.p_crane, moving_mass=self.moving_mass,
+                             m_move=self.m_move, implicit=self.implicit)
+        built = []
+
+        def build(i):
+            if not built:
+                built.extend(spec._pass_graphs(names))
+            return built[i]
+
+        parts = (cm.field.cache_key, cm.field.n_s, tuple(cm.field.param_names), cm.options, self.p_crane.size,
+                 self.moving_mass, repr(self.m_move) if self.moving_mass == "total" else None, self.implicit)
+        sources = pass_sources(cm)
+        return tuple(_compiled.Recipe(nm_, parts + (which,), (lambda i=i: build(i)), n_in, n_out, sources)
+                     for i, (nm_, which) in enumerate(zip(names, ("pass", "fused"))))
+
+    def _pass_graphs(self, names):
+        """Build the two packed CasADi Functions: one pass, and both passes of the corrected scheme fused."""
         sym = self._pass_symbols()
         ins = list(sym.values())
         fn = ca.Function("gantry_pass", ins, [self._pass_outputs(sym, self._support_rhs())])
         vin, parts = _packed_inputs(ins)
-        tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
         # common-subexpression elimination: fewer instructions in the compiled pass
-        flat = ca.Function(f"gantry_pass_{tag}_{cm.n_xc}", [vin], [ca.cse(ca.densify(fn(*parts)))])
-        flat2 = ca.Function(f"gantry_fused_{tag}_{cm.n_xc}", [vin],
-                            [ca.cse(ca.densify(fn(*self._second_pass_inputs(fn, sym, parts))))])
-        fused = _native_pass(flat2, self.compile) if self.coupling == "corrected" else None
-        sizes_out = [cm.n_xc, cm.n_xc, 1, cm.n_s, 3]
-        return _native_pass(flat, self.compile), [i.numel() for i in ins], sizes_out, fused, (flat, flat2)
+        flat = ca.Function(names[0], [vin], [ca.cse(ca.densify(fn(*parts)))])
+        flat2 = ca.Function(names[1], [vin], [ca.cse(ca.densify(fn(*self._second_pass_inputs(fn, sym, parts))))])
+        return flat, flat2
 
     def _pass_symbols(self):
         """The pass's inputs as SX symbols, in the packed input's order (name -> symbol)."""
