@@ -747,40 +747,62 @@ class CraneModel:
 
         fo = self._fun_opts()
         F = ca.Function
-        dt = SX.sym("dt")
-        self.mass = F("mass", [q, p], [M], ["q", "p"], ["M"], fo)
-        self.bias = F("bias", [q, qd, p], [h], ["q", "qd", "p"], ["h"], fo)
-        self.input_map = F("input_map", [q, p], [B], ["q", "p"], ["B"], fo)
-        self.positions = F("positions", [q, p], [r_T, r_p], ["q", "p"], ["r_T", "r_p"], fo)
-        self.energy = F("energy", [q, qd, p], [T, V], ["q", "qd", "p"], ["T", "V"], fo)
-        self.crane_rhs = F("crane_rhs", [xc, s, sd, sdd, u, p], [xc_dot, f_s, f_drive],
-                           ["xc", "s", "sd", "sdd", "u", "p"], ["xc_dot", "f_s", "f_drive"], fo)
-        self.support_force = F("support_force", [q, qd, qdd, u, p], [f_s_given],
-                               ["q", "qd", "qdd", "u", "p"], ["f_s"], fo)
-        self.support_force_split = F("support_force_split", [q, qd, cdd, u, p], [M_ss, f_s_bar],
-                                     ["q", "qd", "cdd", "u", "p"], ["M_ss", "f_s_bar"], fo)
-        self.support_force_condensed = F("support_force_condensed", [q, qd, u, p], [M_eff, f_eff],
-                                         ["q", "qd", "u", "p"], ["M_eff", "f_eff"], fo)
-        self.rhs = F("rhs", [x, u, p, ps], [xdot, mono_drive], ["x", "u", "p", "ps"], ["xdot", "f_drive"], fo)
-        self.total_energy = F("total_energy", [x, p, ps], [T + V + E_support], ["x", "p", "ps"], ["E"], fo)
 
-        # RK4 of the monolithic model (u held over the step)
-        f_mono = ca.Function("f_mono", [x, u, p, ps], [xdot])
-        x_next = rk_step(lambda xi, i: f_mono(xi, u, p, ps), x, dt)
-        self.rk4_step = F("rk4_step", [x, u, p, ps, dt], [x_next], ["x", "u", "p", "ps", "dt"], ["x_next"], fo)
+        def rk4_step():
+            # RK4 of the monolithic model (u held over the step)
+            dt = SX.sym("dt")
+            f_mono = ca.Function("f_mono", [x, u, p, ps], [xdot])
+            x_next = rk_step(lambda xi, i: f_mono(xi, u, p, ps), x, dt)
+            return F("rk4_step", [x, u, p, ps, dt], [x_next], ["x", "u", "p", "ps", "dt"], ["x_next"], fo)
 
-        # RK4 of the crane with the support extrapolated at constant acceleration
-        f_cr = ca.Function("f_cr", [xc, s, sd, sdd, u, p], [xc_dot])
+        def crane_step():
+            # RK4 of the crane with the support extrapolated at constant acceleration
+            dt = SX.sym("dt")
+            f_cr = ca.Function("f_cr", [xc, s, sd, sdd, u, p], [xc_dot])
+            c_rk = tableau("rk4")[2]
 
-        c_rk = tableau("rk4")[2]
+            def stage(xs, i):
+                tau = c_rk[i] * dt
+                return f_cr(xs, s + sd * tau + 0.5 * sdd * tau**2, sd + sdd * tau, sdd, u, p)
 
-        def stage(xs, i):
-            tau = c_rk[i] * dt
-            return f_cr(xs, s + sd * tau + 0.5 * sdd * tau**2, sd + sdd * tau, sdd, u, p)
+            xc_next = rk_step(stage, xc, dt)
+            return F("crane_step", [xc, s, sd, sdd, u, p, dt], [xc_next],
+                     ["xc", "s", "sd", "sdd", "u", "p", "dt"], ["xc_next"], fo)
 
-        xc_next = rk_step(stage, xc, dt)
-        self.crane_step = F("crane_step", [xc, s, sd, sdd, u, p, dt], [xc_next],
-                            ["xc", "s", "sd", "sdd", "u", "p", "dt"], ["xc_next"], fo)
+        # The Functions are built at their first use: a simulator needs two or three of the
+        # thirteen (a warm full-FE simulator none but crane_rhs), and building them all,
+        # the RK4 expansions most, cost ~60 % of a model's construction. The same SX
+        # expressions either way, so the same Functions.
+        self._lazy = {
+            "mass": lambda: F("mass", [q, p], [M], ["q", "p"], ["M"], fo),
+            "bias": lambda: F("bias", [q, qd, p], [h], ["q", "qd", "p"], ["h"], fo),
+            "input_map": lambda: F("input_map", [q, p], [B], ["q", "p"], ["B"], fo),
+            "positions": lambda: F("positions", [q, p], [r_T, r_p], ["q", "p"], ["r_T", "r_p"], fo),
+            "energy": lambda: F("energy", [q, qd, p], [T, V], ["q", "qd", "p"], ["T", "V"], fo),
+            "crane_rhs": lambda: F("crane_rhs", [xc, s, sd, sdd, u, p], [xc_dot, f_s, f_drive],
+                                   ["xc", "s", "sd", "sdd", "u", "p"], ["xc_dot", "f_s", "f_drive"], fo),
+            "support_force": lambda: F("support_force", [q, qd, qdd, u, p], [f_s_given],
+                                       ["q", "qd", "qdd", "u", "p"], ["f_s"], fo),
+            "support_force_split": lambda: F("support_force_split", [q, qd, cdd, u, p], [M_ss, f_s_bar],
+                                             ["q", "qd", "cdd", "u", "p"], ["M_ss", "f_s_bar"], fo),
+            "support_force_condensed": lambda: F("support_force_condensed", [q, qd, u, p], [M_eff, f_eff],
+                                                 ["q", "qd", "u", "p"], ["M_eff", "f_eff"], fo),
+            "rhs": lambda: F("rhs", [x, u, p, ps], [xdot, mono_drive], ["x", "u", "p", "ps"], ["xdot", "f_drive"],
+                             fo),
+            "total_energy": lambda: F("total_energy", [x, p, ps], [T + V + E_support], ["x", "p", "ps"], ["E"], fo),
+            "rk4_step": rk4_step,
+            "crane_step": crane_step,
+        }
+
+    def __getattr__(self, name):
+        """Build a Function of the model at its first use (see ``_build``)."""
+        lazy = self.__dict__.get("_lazy")
+        if lazy is None or name not in lazy:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        with _LAZY_LOCK:
+            if name not in self.__dict__:
+                self.__dict__[name] = lazy[name]()
+            return self.__dict__[name]
 
     def _fun_opts(self):
         if not self.options.jit:
@@ -903,6 +925,7 @@ def _set(vec, i, val):
 
 _CACHE = {}
 _CACHE_LOCK = threading.Lock()
+_LAZY_LOCK = threading.RLock()  # one build of each lazy Function of a model
 
 
 def build_crane_model(field=None, *, rigid_cable=False, planar=False, trolley="force", jit=False, options=None):
