@@ -14,6 +14,13 @@ into a private temporary folder (never the working directory), runs gcc there an
 moves the library into the cache atomically, so concurrent processes can share one
 cache.
 
+A Function that is costly to build (a coupling pass: ~0.2 s of symbolic derivation and
+``casadi.cse``) can be handed over as a :class:`Recipe` instead: its name, sizes and the
+structure and source files it is built from. Its library is found through
+:func:`recipe_key` (no graph is built) and an alias file in the cache that records the
+Function key of what the recipe built; the Function is built only on a miss (see
+:func:`library`). Any edit of a recipe's sources changes its key.
+
 In a process that asked for it (:func:`tiered`: ``gantryctl demo``, a short first
 command), a large Function missing from the cache (at least
 :data:`TIER_MIN_INSTRUCTIONS` instructions) is compiled in two tiers. This process
@@ -50,6 +57,9 @@ Environment
 ``GANTRYCTL_NO_TIER``
     Non-empty: never tier (every library at its own flags at once, even where
     :func:`tiered` was called).
+``GANTRYCTL_VERIFY_RECIPES``
+    Non-empty: build every :class:`Recipe` found in the cache anyway and raise if it does
+    not build the Function its alias records (a check that a recipe names all its sources).
 """
 
 from __future__ import annotations
@@ -61,6 +71,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -533,9 +544,10 @@ def recipe_key(recipe, flags=("-O1",)):
     """Cache key of ``recipe`` compiled with ``flags``, computed without building it.
 
     The SHA-1 of the recipe's name and structural ``parts``, of the bytes of every one of
-    its source files, and of the flags, the CasADi version and the platform (the same tag
-    :func:`function_key` hashes). Any edit of a source that builds the Function, another
-    CasADi, other flags or another structure give another key. Memoised per recipe.
+    its source files, of the NumPy and Python versions, and of the flags, the CasADi version
+    and the platform (the same tag :func:`function_key` hashes). Any edit of a source that
+    builds the Function, another CasADi, other flags or another structure give another
+    key. Memoised per recipe.
 
     Parameters
     ----------
@@ -552,6 +564,8 @@ def recipe_key(recipe, flags=("-O1",)):
     if key is None:
         h = hashlib.sha1(b"gantryctl-recipe-1\0")
         h.update(f"{recipe.name()}\0{recipe.parts!r}\0{recipe.n_in}\0{recipe.n_out}\0".encode())
+        # constants of a graph can come from NumPy arithmetic; the sources run on this Python
+        h.update(f"{np.__version__}\0{sys.version_info[0]}.{sys.version_info[1]}\0".encode())
         for src in recipe.sources:
             h.update(f"{Path(src).name}\0{source_hash(src)}\0".encode())
         h.update(_platform_tag(flags).encode())

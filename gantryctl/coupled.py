@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import threading
 from dataclasses import dataclass, field
 
@@ -108,7 +109,8 @@ def pass_sources(cm):
 
     Returns
     -------
-    tuple of str
+    tuple of str or None
+        None when one of them has no readable source file (then no recipe is used).
     """
     import sys
 
@@ -116,7 +118,10 @@ def pass_sources(cm):
     fmod = getattr(cm.field.func, "__module__", None)
     if fmod and fmod not in mods:
         mods.append(fmod)
-    return tuple(sorted({sys.modules[m].__file__ for m in mods if m in sys.modules and m != "__main__"}))
+    files = {getattr(sys.modules.get(m), "__file__", None) for m in mods}
+    if None in files or not all(os.path.isfile(f) for f in files):
+        return None  # a source that cannot be read cannot key a recipe
+    return tuple(sorted(files))
 
 
 def _native_pass(fun, enabled):
@@ -1094,7 +1099,7 @@ class CoupledSimulator:
         names = (f"gantry_pass_{tag}_{cm.n_xc}", f"gantry_fused_{tag}_{cm.n_xc}")
         sizes_in = [i.numel() for i in self._pass_symbols().values()]
         sizes_out = [cm.n_xc, cm.n_xc, 1, cm.n_s, 3]
-        if cm.field.key and type(self) is CoupledSimulator:
+        if cm.field.key and type(self) is CoupledSimulator and pass_sources(cm) is not None:
             flat, flat2 = self._pass_recipes(names, sum(sizes_in), sum(sizes_out))
         else:  # a custom field (known by its object only) or a subclass's own graph: no recipe
             flat, flat2 = self._pass_graphs(names)

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from gantryctl import compiled, coupled
+from gantryctl import compiled, coupled, eom
 
 ROOT = Path(__file__).resolve().parent.parent
 needs_cc = pytest.mark.skipif(compiled._compiler() is None, reason="needs a C compiler")
@@ -106,6 +106,9 @@ def test_pass_sources_cover_every_gantryctl_module_that_builds_a_pass():
         flat, flat2 = sim._pass_funs
         assert isinstance(flat, compiled.Recipe)
         seen = set()
+        # the crane models too (built before the graph, or cached from an earlier test)
+        cache = dict(eom._CACHE)
+        eom._CACHE.clear()
 
         def prof(frame, event, arg):
             if event == "call" and frame.f_code.co_filename.startswith(pkg):
@@ -113,9 +116,13 @@ def test_pass_sources_cover_every_gantryctl_module_that_builds_a_pass():
 
         sys.setprofile(prof)
         try:
+            m = eom.build_crane_model(sim.crane_model.field, options=sim.crane_model.options)
+            m.crane_rhs, m.crane_step
             flat.function, flat2.function
         finally:
             sys.setprofile(None)
+            eom._CACHE.clear()
+            eom._CACHE.update(cache)
         srcs = set(coupled.pass_sources(sim.crane_model))
         assert seen and seen <= srcs, sorted(seen - srcs)
         for name in ("coupled.py", "eom.py", "integrate.py", "compiled.py"):
