@@ -1092,7 +1092,8 @@ class CoupledSimulator:
             ``(pass, input sizes, output sizes, fused pass, (flat, flat2))``: the native
             callables of one pass and of both passes of the corrected scheme fused (None
             for the other couplings), the sizes of the packed input's and output's parts,
-            and the two packed CasADi Functions.
+            and the two packed CasADi Functions (as :class:`~gantryctl.compiled.Recipe`,
+            built on a cache miss only, for the built-in support fields).
         """
         cm = self.crane_model
         tag = "".join(ch if ch.isalnum() else "x" for ch in cm.field.name)
@@ -1110,8 +1111,20 @@ class CoupledSimulator:
         """The two packed passes as :class:`~gantryctl.compiled.Recipe`: built on a cache miss only.
 
         Their key is the structure the graphs are built from (field, crane options, sizes,
-        implicit treatment, moving mass) and the bytes of :data:`PASS_SOURCES`; both graphs
+        implicit treatment, moving mass) and the bytes of :func:`pass_sources`; both graphs
         are built together the first time either is needed.
+
+        Parameters
+        ----------
+        names : tuple of str
+            Names of the single and of the fused pass.
+        n_in, n_out : int
+            Sizes of their packed input and output.
+
+        Returns
+        -------
+        tuple of Recipe
+            The single and the fused pass.
         """
         cm = self.crane_model
         # the graph builders read only these attributes: a bare stand-in keeps the recipe
@@ -1133,7 +1146,18 @@ class CoupledSimulator:
                      for i, (nm_, which) in enumerate(zip(names, ("pass", "fused"))))
 
     def _pass_graphs(self, names):
-        """Build the two packed CasADi Functions: one pass, and both passes of the corrected scheme fused."""
+        """Build the two packed CasADi Functions: one pass, and both passes of the corrected scheme fused.
+
+        Parameters
+        ----------
+        names : tuple of str
+            Their names.
+
+        Returns
+        -------
+        flat, flat2 : casadi.Function
+            One packed input vector, one packed output vector each.
+        """
         sym = self._pass_symbols()
         ins = list(sym.values())
         fn = ca.Function("gantry_pass", ins, [self._pass_outputs(sym, self._support_rhs())])
