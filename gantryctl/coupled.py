@@ -1347,7 +1347,9 @@ class CoupledSimulator:
         e = self.support.locate(x_T)
         pf = np.concatenate([self.p_crane, self.support.params(e)])
         u0 = np.zeros(3) if u0 is None else u0
-        Kl = spla.splu(self.nm.K.tocsc()[:self.n, :self.n])
+        Kl = self.__dict__.get("_static_lu")
+        if Kl is None:  # factored once: a design study measures ~100 static states per simulator
+            Kl = self._static_lu = spla.splu(self.nm.K.tocsc()[:self.n, :self.n])
         idx = self.nm.idx[e]
         for _ in range(3):
             s = q[idx]
