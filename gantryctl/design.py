@@ -481,15 +481,78 @@ def time_optimal_bound(scn, crane, *, a_max=None, theta0=True):
     key = (cr, a, scn.v_max, th, scn.x_start, d)
     res = _BOUNDS.get(key)
     if res is None:
-        sign = 1.0 if d > 0 else -1.0
-        plant = ReducedPlant(None, cr, planar=True, rigid_cable=True, trolley="acceleration")
-        # a move to the left is the mirror image (x, theta -> -x, -theta) of one to the right
-        res = time_optimal_plant(plant, abs(d), a, s0=scn.x_start if sign > 0 else -scn.x_start,
-                                 v_max=scn.v_max, theta0=sign * th)
-        if sign < 0:
-            res = dataclasses.replace(res, states=-res.states, control=-res.control, acceleration=-res.acceleration)
+        path = _bound_file(key)
+        res = _load_bound(path)
+        if res is None:
+            sign = 1.0 if d > 0 else -1.0
+            plant = ReducedPlant(None, cr, planar=True, rigid_cable=True, trolley="acceleration")
+            # a move to the left is the mirror image (x, theta -> -x, -theta) of one to the right
+            res = time_optimal_plant(plant, abs(d), a, s0=scn.x_start if sign > 0 else -scn.x_start,
+                                     v_max=scn.v_max, theta0=sign * th)
+            if sign < 0:
+                res = dataclasses.replace(res, states=-res.states, control=-res.control,
+                                          acceleration=-res.acceleration)
+            _save_bound(path, res)
         _BOUNDS[key] = res
     return res
+
+
+#: Modules whose code decides a time-optimal bound (part of its cache key).
+_BOUND_SOURCES = ("controllers/optimal.py", "reduce.py", "eom.py", "integrate.py", "design.py")
+
+
+def _bound_file(key):
+    """Cache file of one time-optimal bound (an IPOPT solve of ~0.5 s): keyed by the crane,
+    the move and the bytes of the code that computes it, CasADi's and NumPy's versions."""
+    import hashlib
+
+    import casadi
+
+    from .compiled import cache_dir
+    from .result import params_hash
+
+    here = Path(__file__).parent
+    h = hashlib.sha256(f"{params_hash(key[0])}:{key[1:]!r}:{casadi.__version__}:{np.__version__}".encode())
+    for src in _BOUND_SOURCES:
+        h.update((here / src).read_bytes())
+    return cache_dir().parent / "optimal" / f"bound_{h.hexdigest()[:20]}.npz"
+
+
+def _load_bound(path):
+    """The cached :class:`TimeOptimalResult` at ``path``, or None (missing or unreadable)."""
+    from .controllers.optimal import TimeOptimalResult
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            f = {k: z[k] for k in z.files}
+        v_max = float(f["v_max"]) if f["v_max"].size else None
+        res = TimeOptimalResult(
+            T_min=float(f["T_min"]), time=f["time"], control=f["control"], acceleration=f["acceleration"],
+            states=f["states"], state_names=tuple(str(n) for n in f["state_names"]),
+            switch_times=f["switch_times"], T_uniform=float(f["T_uniform"]), n_intervals=int(f["n_intervals"]),
+            refined=bool(f["refined"]), model=str(f["model"]), distance=float(f["distance"]),
+            a_max=float(f["a_max"]), v_max=v_max)
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+    ok = (res.time.ndim == 1 and res.states.shape == (res.time.size, len(res.state_names))
+          and res.control.shape == (res.time.size - 1,) and np.isfinite(res.states).all() and res.T_min > 0)
+    return res if ok else None
+
+
+def _save_bound(path, res):
+    """Write a bound atomically into the cache (a failure to write only costs the next solve)."""
+    from .result import save_arrays
+
+    arrays = {k: np.asarray(getattr(res, k)) for k in ("T_min", "time", "control", "acceleration", "states",
+                                                        "switch_times", "T_uniform", "n_intervals", "refined",
+                                                        "distance", "a_max")}
+    arrays.update(state_names=np.array(res.state_names, dtype=str), model=np.array(res.model, dtype=str),
+                  v_max=np.array([] if res.v_max is None else [res.v_max], dtype=float))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_arrays(path, arrays)
+    except OSError:
+        pass
 
 
 def _trajectory(ctx, a_ref):

@@ -307,3 +307,32 @@ def test_every_key_is_documented_with_its_unit_and_range():
             rows = [ln for ln in text.splitlines() if re.match(rf"\| `{re.escape(key)}` \|", ln)]
             assert rows, key
             assert any(spec.range_text() in ln for ln in rows), (key, spec.range_text())
+
+
+def test_time_optimal_bound_cached_on_disk_equals_the_solve(tmp_path, monkeypatch):
+    """The disk cache of a bound returns the IPOPT solve's own arrays, bit for bit, and a
+    damaged file is solved again (and rewritten), never used."""
+    monkeypatch.setenv("GANTRYCTL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(dz, "_BOUNDS", {})
+    from gantryctl.io import load_crane_params
+
+    scn, crane = dz.load_benchmark("benchmark").scenario, load_crane_params(variant="chapter6")
+    solved = dz.time_optimal_bound(scn, crane, theta0=False)
+    files = list((tmp_path / "cache" / "optimal").glob("bound_*.npz"))
+    assert len(files) == 1
+    monkeypatch.setattr(dz, "_BOUNDS", {})
+    loaded = dz.time_optimal_bound(scn, crane, theta0=False)
+    assert loaded is not solved
+    for f in dataclasses.fields(solved):
+        a, b = getattr(solved, f.name), getattr(loaded, f.name)
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype and np.array_equal(a, b), f.name
+        else:
+            assert a == b and type(a) is type(b), f.name
+    assert 2.0 < solved.T_min < 30.0  # an 11 m transfer at the chapter 6 limits
+    files[0].write_bytes(b"not an npz")
+    monkeypatch.setattr(dz, "_BOUNDS", {})
+    again = dz.time_optimal_bound(scn, crane, theta0=False)
+    assert again.T_min == solved.T_min and np.array_equal(again.states, solved.states)
+    with np.load(files[0]) as z:  # rewritten by the new solve
+        assert float(z["T_min"]) == solved.T_min
