@@ -636,23 +636,15 @@ def _recipe_library(recipe, flags, defer):
                                "(a source of the Function is missing from its recipe)")
         lib = cache_dir() / f"{name}_{info['key']}.so"
         with _LOCK:
-            fut = _PENDING.get(str(lib))
+            fut = _known(lib)
             if fut is not None:
                 return fut
-            if lib.exists():
-                done = _cf.Future()
-                done.set_result(lib)
-                return done
             if (not defer and info["quick"] is not None and _tiering()
                     and info["n_instructions"] >= TIER_MIN_INSTRUCTIONS and _upgrade_running(lib)):
-                lib0 = cache_dir() / f"{name}_{info['quick']}.so"
-                fut = _PENDING.get(str(lib0))
+                # the first tier's library while the upgrade is compiled
+                fut = _known(cache_dir() / f"{name}_{info['quick']}.so")
                 if fut is not None:
                     return fut
-                if lib0.exists():  # the first tier's library while the upgrade is compiled
-                    done = _cf.Future()
-                    done.set_result(lib0)
-                    return done
     # a miss (or a library to compile): build the Function, record the alias, go the usual way
     fun = recipe.function
     fut = library(fun, flags, defer=defer)
@@ -700,17 +692,12 @@ def library(fun: ca.Function, flags=("-O1",), *, defer=False):
     name = fun.name()
     lib = cache_dir() / f"{name}_{function_key(fun, flags)}.so"
     with _LOCK:
-        fut = _PENDING.get(str(lib))
+        fut = _known(lib)
         if fut is not None:
             return fut
-        if lib.exists():
-            done.set_result(lib)
-            return done
         if defer and _tiering():
             if not _upgrade_running(lib):
-                tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
-                _COUNT[0] += 1
-                _upgrade(cc, _generate(fun, tmp), lib, tmp, flags)
+                _start_upgrade(cc, fun, lib, flags)
             done.set_result(None)
             return done
         quick = _quick_flags(fun, flags)
@@ -722,9 +709,7 @@ def library(fun: ca.Function, flags=("-O1",), *, defer=False):
                 return fut
             if lib0.exists():
                 if not _upgrade_running(lib):  # the first process's upgrade did not happen
-                    tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
-                    _COUNT[0] += 1
-                    _upgrade(cc, _generate(fun, tmp), lib, tmp, flags)
+                    _start_upgrade(cc, fun, lib, flags)
                 done.set_result(lib0)
                 return done
             then, lib, flags = (lib, flags), lib0, quick
@@ -734,6 +719,22 @@ def library(fun: ca.Function, flags=("-O1",), *, defer=False):
         fut = _pool().submit(_compile, cc, src, lib, tmp, flags, name, then)
         _PENDING[str(lib)] = fut
         return fut
+
+
+def _known(lib):
+    """The future of ``lib`` if it is being compiled or already exists, else None (call under ``_LOCK``)."""
+    fut = _PENDING.get(str(lib))
+    if fut is None and lib.exists():
+        fut = _cf.Future()
+        fut.set_result(lib)
+    return fut
+
+
+def _start_upgrade(cc, fun, lib, flags):
+    """Generate the C of ``fun`` and hand it to the detached compiler for ``lib`` at ``flags``."""
+    tmp = tempfile.mkdtemp(prefix="gantryctl-cc-")
+    _COUNT[0] += 1
+    _upgrade(cc, _generate(fun, tmp), lib, tmp, flags)
 
 
 def _generate(fun, tmp):
