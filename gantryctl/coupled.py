@@ -1180,12 +1180,7 @@ class CoupledSimulator:
 
     def _shapes(self):
         """``(x, pf) -> (N, N', N'')`` (3 x n_s each) of the support field, from the field itself."""
-        cm = self.crane_model
-        zs, xs, pf = ca.SX.sym("zs", cm.n_s), ca.SX.sym("xs"), ca.SX.sym("pf", cm.field.n_params)
-        N = ca.jacobian(ca.vertcat(*cm.field(xs, zs, pf)), zs)  # the field is linear in zs
-        dN = ca.reshape(ca.jacobian(ca.vec(N), xs), 3, cm.n_s)
-        ddN = ca.reshape(ca.jacobian(ca.vec(dN), xs), 3, cm.n_s)
-        return ca.Function("shapes", [xs, pf], [N, dN, ddN])
+        return self.crane_model.field.shapes()
 
     @property
     def _point_form(self):

@@ -179,6 +179,20 @@ class SupportField:
         """Number of field parameters."""
         return len(self.param_names)
 
+    def shapes(self):
+        """``(x, p_field) -> (N, N', N'')``: the field's shape functions at ``x`` [m] and their
+        first two x-derivatives, each ``3 x n_s`` (the field is linear in ``s``: ``(u, v, w) = N s``).
+
+        Returns
+        -------
+        casadi.Function
+        """
+        zs, xs, pf = ca.SX.sym("zs", self.n_s), ca.SX.sym("xs"), ca.SX.sym("pf", self.n_params)
+        N = ca.jacobian(ca.vertcat(*self(xs, zs, pf)), zs)
+        dN = ca.reshape(ca.jacobian(ca.vec(N), xs), 3, self.n_s)
+        ddN = ca.reshape(ca.jacobian(ca.vec(dN), xs), 3, self.n_s)
+        return ca.Function("shapes", [xs, pf], [N, dN, ddN])
+
     @property
     def cache_key(self):
         """Hashable identity used by ``build_crane_model``'s cache."""

@@ -211,13 +211,8 @@ class _Core:
 
     def _build_element_shapes(self):
         """``pm`` (the crane on the point field) and ``_shapes(x_T, (x0, L)) -> (N, N', N'')``."""
-        em = self.em
-        self.pm = build_crane_model(point_field(), options=em.options)
-        zs, xs, pf = ca.SX.sym("zs", 12), ca.SX.sym("xs"), ca.SX.sym("pf", 2)
-        N = ca.jacobian(ca.vertcat(*em.field(xs, zs, pf)), zs)  # the field is linear in zs
-        dN = ca.reshape(ca.jacobian(ca.vec(N), xs), 3, 12)
-        ddN = ca.reshape(ca.jacobian(ca.vec(dN), xs), 3, 12)
-        self._shapes = ca.Function("shapes", [xs, pf], [N, dN, ddN])
+        self.pm = build_crane_model(point_field(), options=self.em.options)
+        self._shapes = self.em.field.shapes()
 
     def _build(self):
         SX = ca.SX
