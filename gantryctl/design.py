@@ -504,18 +504,14 @@ _BOUND_SOURCES = ("controllers/optimal.py", "reduce.py", "eom.py", "integrate.py
 def _bound_file(key):
     """Cache file of one time-optimal bound (an IPOPT solve of ~0.5 s): keyed by the crane,
     the move and the bytes of the code that computes it, CasADi's and NumPy's versions."""
-    import hashlib
-
     import casadi
 
-    from .compiled import cache_dir
-    from .result import params_hash
+    from .result import derived_data_file, params_hash
 
     here = Path(__file__).parent
-    h = hashlib.sha256(f"{params_hash(key[0])}:{key[1:]!r}:{casadi.__version__}:{np.__version__}".encode())
-    for src in _BOUND_SOURCES:
-        h.update((here / src).read_bytes())
-    return cache_dir().parent / "optimal" / f"bound_{h.hexdigest()[:20]}.npz"
+    return derived_data_file("optimal", "bound",
+                             f"{params_hash(key[0])}:{key[1:]!r}:{casadi.__version__}:{np.__version__}",
+                             [here / src for src in _BOUND_SOURCES])
 
 
 def _load_bound(path):
@@ -540,19 +536,15 @@ def _load_bound(path):
 
 
 def _save_bound(path, res):
-    """Write a bound atomically into the cache (a failure to write only costs the next solve)."""
-    from .result import save_arrays
+    """Write a bound atomically into the cache."""
+    from .result import save_derived_data
 
     arrays = {k: np.asarray(getattr(res, k)) for k in ("T_min", "time", "control", "acceleration", "states",
                                                         "switch_times", "T_uniform", "n_intervals", "refined",
                                                         "distance", "a_max")}
     arrays.update(state_names=np.array(res.state_names, dtype=str), model=np.array(res.model, dtype=str),
                   v_max=np.array([] if res.v_max is None else [res.v_max], dtype=float))
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_arrays(path, arrays)
-    except OSError:
-        pass
+    save_derived_data(path, arrays)
 
 
 def _trajectory(ctx, a_ref):

@@ -521,6 +521,53 @@ def save_arrays(path, arrays):
         np.savez_compressed(tmp, **arrays)
 
 
+def derived_data_file(kind, name, key, sources):
+    """Cache file of data derived from ``key`` by the code in ``sources`` (a lookup table, a bound).
+
+    ``$GANTRYCTL_CACHE/<kind>/<name>_<hash>.npz`` beside the compiled libraries
+    (:func:`gantryctl.compiled.cache_dir`); the hash covers ``key`` and the bytes of every
+    file in ``sources``, so a change of the code that derives the data gives a new file.
+
+    Parameters
+    ----------
+    kind : str
+        Folder of this kind of data.
+    name : str
+        File name prefix.
+    key : str
+        Everything besides the code that decides the data (parameter hashes, sizes, versions).
+    sources : sequence of str or pathlib.Path
+        Source files of the code that computes it.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from .compiled import cache_dir
+
+    h = hashlib.sha256(str(key).encode())
+    for src in sources:
+        h.update(Path(src).read_bytes())
+    return cache_dir().parent / kind / f"{name}_{h.hexdigest()[:20]}.npz"
+
+
+def save_derived_data(path, arrays):
+    """Write derived data atomically into its cache file (a failure to write only costs the next build).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        From :func:`derived_data_file`.
+    arrays : dict
+        Arrays by key.
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_arrays(path, arrays)
+    except OSError:
+        pass
+
+
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()

@@ -776,15 +776,9 @@ class MamdaniPD:
 def _table_file(engine):
     """Cache file of an engine's lookup table: keyed by the design's parameters, the table
     size and this module's source (a change of the inference code invalidates it)."""
-    import hashlib
-    from pathlib import Path
+    from ..result import derived_data_file, params_hash
 
-    from ..compiled import cache_dir
-    from ..result import params_hash
-
-    src = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
-    key = hashlib.sha256(f"{params_hash(engine.design)}:{engine.table_points}:{src}".encode()).hexdigest()[:20]
-    return cache_dir().parent / "fuzzy" / f"table_{key}.npz"
+    return derived_data_file("fuzzy", "table", f"{params_hash(engine.design)}:{engine.table_points}", (__file__,))
 
 
 def _load_table(engine):
@@ -801,15 +795,11 @@ def _load_table(engine):
 
 
 def _save_table(engine, tab, use_main, centre_error):
-    """Write the table atomically into the cache (a failure to write only costs the next build)."""
-    from ..result import save_arrays
+    """Write the table atomically into the cache."""
+    from ..result import save_derived_data
 
-    try:
-        path = _table_file(engine)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_arrays(path, {"table": tab, "use_main": use_main, "centre_error": np.array(centre_error)})
-    except OSError:
-        pass
+    save_derived_data(_table_file(engine), {"table": tab, "use_main": use_main,
+                                            "centre_error": np.array(centre_error)})
 
 
 @functools.lru_cache(maxsize=32)
