@@ -136,12 +136,16 @@ def _tagged(res, label, model):
 # ----------------------------------------------------------------------------------------
 # where the work runs: this process and a pool of forked workers on the other core(s)
 # ----------------------------------------------------------------------------------------
-def _workers_default():
+def _cores():
+    """Cores this process may run on."""
     try:
-        n = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+        return os.cpu_count() or 1
+
+
+def _workers_default():
+    return max(1, min(_cores(), 4))
 
 
 def _render(fn_name, args, kwargs, formats, dpi):
@@ -184,10 +188,7 @@ class _Jobs:
     def __init__(self, workers, formats, dpi=100):
         self.formats, self.dpi = tuple(formats), int(dpi)
         self.n = int(workers)
-        try:
-            self.cores = len(os.sched_getaffinity(0))
-        except AttributeError:  # pragma: no cover - not on Linux
-            self.cores = os.cpu_count() or 1
+        self.cores = _cores()
         self.pool = None
         if self.n > 1 and "fork" in mp.get_all_start_methods():
             # forked after the heavy imports: the workers share them instead of repeating them
