@@ -258,7 +258,7 @@ def reduced_vs_scipy_compiled(settings):
     from gantryctl.linearize import load_crane_params
     from gantryctl.reduce import ReducedPlant, modal_basis
 
-    from .linearize import N_MODES, _errors, _scenario
+    from .linearize import N_MODES, _errors, _roundoff_floor, _sampled_inputs, _scenario
 
     crane = load_crane_params()
     frame = load_model("thesis_frame").frame
@@ -283,20 +283,10 @@ def reduced_vs_scipy_compiled(settings):
         sol = solve_ivp(f, (0.0, T), x0, method=method, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
         return sol.y.T, time.perf_counter() - t0, int(sol.nfev)
 
-    def inputs(dt):
-        N = int(round(T / dt))
-        U = np.zeros((3, N))
-        U[0] = [u0(k * dt) for k in range(N)]
-        return U
-
     f(0.0, x0)
     ref, _, _ = scipy_run("DOP853", 1e-12)
     # the floor: two orders of the same arithmetic, and SciPy one decade off the reference
-    dt_f = 0.0025
-    Uf = inputs(dt_f)
-    Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853").states.T[::int(round(grid / dt_f))]
-    Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True, native=False).states.T[::int(round(grid / dt_f))]
-    floor = max(max(_errors(plant, Xa, Xb)), max(_errors(plant, scipy_run("DOP853", 1e-11)[0], ref)))
+    floor = max(*_roundoff_floor(plant, x0, u0, T, grid), *_errors(plant, scipy_run("DOP853", 1e-11)[0], ref))
     scipy = []
     for method in ("DOP853", "RK45"):
         for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
@@ -307,7 +297,7 @@ def reduced_vs_scipy_compiled(settings):
     for method, dts in (("dop853", (0.04, 0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
                         ("rk4", (0.004, 0.002, 0.001))):
         for dt in dts:
-            U = inputs(dt)
+            U = _sampled_inputs(u0, T, dt)
             plant.simulate(x0, U[:, :10], dt=dt, method=method)  # compile (cached on disk)
             t0 = time.perf_counter()
             X = plant.simulate(x0, U, dt=dt, method=method).states.T[::int(round(grid / dt))]

@@ -96,6 +96,24 @@ def _scenario(kind, plant):
     return x0, u0
 
 
+def _sampled_inputs(u0, T, dt):
+    """The inputs ``(3, N)`` of a run of ``T`` s at step ``dt``: ``u0`` held over each step."""
+    N = int(round(T / dt))
+    U = np.zeros((3, N))
+    U[0] = [u0(k * dt) for k in range(N)]
+    return U
+
+
+def _roundoff_floor(plant, x0, u0, T, grid, dt=0.0025):
+    """Errors ``(theta, c_p)`` between two operation orders of one DOP853 run: the native
+    roll against CasADi's JIT-compiled integrator of the same step (the round-off floor)."""
+    U = _sampled_inputs(u0, T, dt)
+    k = int(round(grid / dt))
+    Xa = plant.simulate(x0, U, dt=dt, method="dop853").states.T[::k]
+    Xb = plant.simulate(x0, U, dt=dt, method="dop853", jit=True, native=False).states.T[::k]
+    return _errors(plant, Xa, Xb)
+
+
 def _errors(plant, X, ref):
     """Max relative error of theta and c_p vertical against the reference states."""
     iy = plant.output_names.index("cp_y")
@@ -128,31 +146,19 @@ def bench_case3(settings: Settings):
             sol = solve_ivp(f, (0.0, T), x0, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
             return sol.y.T, time.perf_counter() - t0, int(sol.nfev)
 
-        def inputs(dt):
-            N = int(round(T / dt))
-            U = np.zeros((3, N))
-            U[0] = [u0(k * dt) for k in range(N)]
-            return U
-
         ref, t_ref, nfev_ref = dop(1e-12)
         base, t_base, nfev = dop(1e-9)
         e_base = _errors(plant, base, ref)
-        # round-off floor: the native roll vs CasADi's JIT-compiled integrator (another
-        # operation order)
-        dt_f = 0.0025
-        Uf = inputs(dt_f)
-        Xa = plant.simulate(x0, Uf, dt=dt_f, method="dop853").states.T[::int(round(grid / dt_f))]
-        Xb = plant.simulate(x0, Uf, dt=dt_f, method="dop853", jit=True, native=False).states.T[::int(round(grid / dt_f))]
-        floor = _errors(plant, Xa, Xb)
+        floor = _roundoff_floor(plant, x0, u0, T, grid)
         target = (max(e_base[0], floor[0]), max(e_base[1], floor[1]))
         for method, dts in (("dop853", (0.02, grid / 3, 0.01, 0.008, 0.005, 0.004, 0.0025)),
                             ("rk4", (0.002, 0.001, 0.0005, 0.00025))):
             t0 = time.perf_counter()
-            plant.simulate(x0, inputs(dts[0])[:, :10], dt=dts[0], method=method, jit=True)
+            plant.simulate(x0, _sampled_inputs(u0, T, dts[0])[:, :10], dt=dts[0], method=method, jit=True)
             t_compile = time.perf_counter() - t0
             chosen, tried, how = None, [], "the baseline's error or the round-off floor"
             for dt in dts:
-                U = inputs(dt)
+                U = _sampled_inputs(u0, T, dt)
                 X = plant.simulate(x0, U, dt=dt, method=method, jit=True).states.T
                 e = _errors(plant, X[::int(round(grid / dt))], ref)
                 tried.append((dt, U, e))
