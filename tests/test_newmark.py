@@ -172,8 +172,9 @@ def test_native_schedule_loop_equals_the_numpy_loop():
     md = fem.free_index(fem.element_dofs[fem.frame.top_beam])
     a, b, _ = rayleigh_damping(fem, 0.02)
     s = NewmarkSolver(fem.Mff, a * fem.Mff + b * fem.Kff, fem.Kff, NewmarkConstants(0.005), md)
-    if s.nm._native_tables() is None:
-        pytest.skip("needs a C compiler")
+    # the native loop is what runs: without a C compiler there is nothing to compare, and
+    # that is a failure of the set-up (the tests need gcc, as the simulators do), not a skip
+    assert s.nm._native_tables() is not None, "the native Newmark loop was not built: is gcc on the PATH?"
     rng = np.random.default_rng(3)
     ns, r = 80, 3
     elem = rng.integers(0, md.shape[0], size=ns + 1)
